@@ -1,0 +1,348 @@
+"""The actor model and the offline pipeline that builds it (thesis chapter 3, 4.2.1, 4.2.3)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ._errors import InputError
+from .alignment import (
+    TONE_METHODS,
+    align_prototypes,
+    face_mask,
+    normalize_tone,
+    rgb_to_ycc,
+    skin_mask,
+)
+from .landmarks import PointScheme
+from .prototypes import expression_distances, normalized_shapes
+from .pyramid import SteerablePyramid
+from .regions import face_tiles, segment_regions, tile_correlation, tile_means
+from .statistics import tile_sigma
+
+__all__ = ["ActorModel", "BuildConfig", "build_actor_model"]
+
+Progress = Callable[[Iterable, str], Iterable]
+
+
+@dataclass
+class BuildConfig:
+    """Parameters of the offline pipeline (all stored in the model file).
+
+    Attributes
+    ----------
+    grid : int
+        Tiles per side of the region and statistics grid (thesis: 64).
+    levels : int
+        Pyramid levels below H0 (thesis: 3).
+    reference : {"mean", "neutral"}
+        Reference geometry for alignment.
+    tone : {"match", "equalize", "none"}
+        Tone normalization (see :func:`facedetail.alignment.normalize_tone`).
+    correlation : {"stacked", "x", "y", "mean"}
+        How 2-D tile motion is correlated (see :mod:`facedetail.regions`).
+    k1, k2 : float
+        Eq 5 weights (thesis: 0.0005 and 0.5).
+    max_regions : int
+        Largest region count tried.
+    warp : tuple of float
+        Beier–Neely ``(a, b, p)``.
+    interpolation : str
+        Resampling kernel for alignment.
+    margin : float
+        Canvas margin around the face, relative to the face's size.
+    """
+
+    grid: int = 64
+    levels: int = 3
+    reference: str = "mean"
+    tone: str = "match"
+    correlation: str = "stacked"
+    k1: float = 0.0005
+    k2: float = 0.5
+    max_regions: int = 24
+    warp: tuple[float, float, float] = (2.0, 2.0, 0.5)
+    interpolation: str = "bicubic"
+    margin: float = 0.12
+
+    def validate(self) -> None:
+        if self.tone not in TONE_METHODS:
+            raise InputError(f"tone must be one of {', '.join(TONE_METHODS)}, got {self.tone!r}")
+        if self.grid < 4:
+            raise InputError(f"grid must be at least 4 tiles per side, got {self.grid}")
+        if self.max_regions < 2:
+            raise InputError(f"max regions must be at least 2, got {self.max_regions}")
+        if self.k1 < 0 or self.k2 < 0:
+            raise InputError("k1 and k2 must not be negative")
+
+
+@dataclass
+class ActorModel:
+    """Everything synthesis needs about one actor.
+
+    Canvas arrays are in the reference geometry; ``G`` is the tile grid size,
+    ``n`` the number of prototypes (the neutral is prototype 0), ``P`` the
+    number of extended control points.
+
+    Attributes
+    ----------
+    config : BuildConfig
+    scheme : PointScheme
+    source : str
+        The clip or folder the model was built from.
+    prototype_names : list of str
+        Frame label of every prototype.
+    prototype_frames : list of int
+        Frame index of every prototype in the source.
+    frame_size : tuple of int
+        ``(height, width)`` of the source frames.
+    box : tuple of int
+        ``(x0, y0, width, height)`` of the canvas in the neutral frame.
+    points : ndarray, shape (n, n_points, 2)
+        The prototypes' control points as tracked, frame coordinates.
+    similarities : ndarray, shape (n, 2, 3)
+        Pose removal, frame coordinates to neutral-frame coordinates.
+    canvas_points : ndarray, shape (n, P, 2)
+        Extended points, pose removed, canvas coordinates.
+    reference : ndarray, shape (P, 2)
+        Reference shape, canvas coordinates.
+    segments : ndarray of int, shape (L, 2)
+        Line segments of the field warp.
+    images : ndarray, shape (n, H, W, 3), float32
+        Aligned, tone-normalized prototypes as Y, Cr, Cb (0..1).
+    neutral_frame : ndarray, shape (frame H, frame W, 3), uint8
+        The neutral frame as filmed (RGB): the background synthesis pastes into.
+    face_mask, skin_mask : ndarray of bool, shape (H, W)
+    tile_face : ndarray of bool, shape (G, G)
+    tile_motion : ndarray, shape (n, G, G, 2)
+        Mean displacement of every tile in every prototype.
+    regions : ndarray of int, shape (G, G)
+        Region of every face tile, -1 elsewhere.
+    within : ndarray, shape (G, G)
+        Mean correlation of a tile with its region (Figure 15).
+    region_candidates, region_scores, region_cor, eigenvalues : ndarray
+        Eq 5 for every region count tried, and the normalized cut's eigenvalues.
+    sigma : ndarray, shape (n, n_high_bands, G, G), float32
+        σ(P_i^f, k) of every high band f and tile k.
+    timings : dict
+        Seconds per build stage.
+    """
+
+    config: BuildConfig
+    scheme: PointScheme
+    source: str
+    prototype_names: list[str]
+    prototype_frames: list[int]
+    frame_size: tuple[int, int]
+    box: tuple[int, int, int, int]
+    points: np.ndarray
+    similarities: np.ndarray
+    canvas_points: np.ndarray
+    reference: np.ndarray
+    segments: np.ndarray
+    images: np.ndarray
+    neutral_frame: np.ndarray
+    face_mask: np.ndarray
+    skin_mask: np.ndarray
+    tile_face: np.ndarray
+    tile_motion: np.ndarray
+    regions: np.ndarray
+    within: np.ndarray
+    region_candidates: np.ndarray
+    region_scores: np.ndarray
+    region_cor: np.ndarray
+    eigenvalues: np.ndarray
+    sigma: np.ndarray
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n_prototypes(self) -> int:
+        return int(self.images.shape[0])
+
+    @property
+    def n_regions(self) -> int:
+        return int(self.regions.max()) + 1
+
+    @property
+    def canvas_shape(self) -> tuple[int, int]:
+        return int(self.images.shape[1]), int(self.images.shape[2])
+
+    def pyramid(self) -> SteerablePyramid:
+        """The pyramid operator for this model's canvas."""
+        return SteerablePyramid(self.canvas_shape, self.config.levels)
+
+    def summary(self) -> dict:
+        """A JSON-able description (what ``facedetail inspect`` prints)."""
+        return {
+            "source": self.source,
+            "prototypes": self.n_prototypes,
+            "prototype_frames": self.prototype_names,
+            "regions": self.n_regions,
+            "control_points": self.scheme.n_points,
+            "scheme": self.scheme.name,
+            "canvas": {
+                "x": self.box[0],
+                "y": self.box[1],
+                "width": self.box[2],
+                "height": self.box[3],
+            },
+            "config": asdict(self.config),
+            "timings_s": {k: round(v, 3) for k, v in self.timings.items()},
+        }
+
+
+def _check_prototypes(
+    frames: Sequence[np.ndarray], points: np.ndarray, scheme: PointScheme
+) -> None:
+    if len(frames) != len(points):
+        raise InputError(f"{len(frames)} frames but {len(points)} sets of control points")
+    if len(frames) < 3:
+        raise InputError(f"need at least 3 prototypes, got {len(frames)}")
+    if points.shape[1:] != (scheme.n_points, 2):
+        raise InputError(
+            f"control points have shape {points.shape[1:]}, expected ({scheme.n_points}, 2)"
+        )
+    if not np.isfinite(points).all():
+        raise InputError("control points contain NaN or infinite values")
+    shapes = set()
+    for f in frames[1:]:
+        if f.shape != frames[0].shape:
+            raise InputError(
+                f"prototype frames differ in size: {frames[0].shape[1]}x{frames[0].shape[0]} "
+                f"and {f.shape[1]}x{f.shape[0]}"
+            )
+    for p, f in zip(points, frames, strict=True):
+        shapes.add((np.round(p, 3).tobytes(), hash(f.tobytes())))
+    if len(shapes) < 3:
+        raise InputError(
+            f"the {len(frames)} prototypes are {len(shapes)} distinct image(s): "
+            "need at least 3 different expressions"
+        )
+    spread = expression_distances(normalized_shapes(points, scheme.stable, 0), 0)
+    if spread.max() < 1e-4:
+        raise InputError(
+            "the prototypes all have the same expression (identical control "
+            "points): there is no motion to analyse"
+        )
+
+
+def build_actor_model(
+    frames: Sequence[np.ndarray],
+    points: np.ndarray,
+    scheme: PointScheme,
+    config: BuildConfig | None = None,
+    names: Sequence[str] | None = None,
+    frame_indices: Sequence[int] | None = None,
+    source: str = "",
+    progress: Progress | None = None,
+) -> ActorModel:
+    """Build an actor model from prototype frames and their control points.
+
+    Parameters
+    ----------
+    frames : sequence of ndarray, shape (H, W, 3), uint8
+        Prototype frames (RGB), the neutral first.
+    points : ndarray, shape (n, n_points, 2)
+        Their control points, frame coordinates.
+    scheme : PointScheme
+        What the points mean.
+    config : BuildConfig, optional
+    names, frame_indices : sequence, optional
+        Labels and source frame indices of the prototypes, for the record.
+    source : str
+        Where the frames came from, for the record.
+    progress : callable, optional
+        ``progress(iterable, description)``, wrapping each stage's loop.
+
+    Returns
+    -------
+    ActorModel
+
+    Raises
+    ------
+    InputError
+        For fewer than 3 prototypes, identical prototypes, frames of
+        different sizes or unusable control points.
+    """
+    config = config or BuildConfig()
+    config.validate()
+    points = np.asarray(points, dtype=np.float64)
+    _check_prototypes(frames, points, scheme)
+    n = len(frames)
+    wrap = progress or (lambda it, _desc: it)
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    al = align_prototypes(
+        frames,
+        points,
+        scheme,
+        neutral=0,
+        reference=config.reference,
+        margin=config.margin,
+        warp_params=config.warp,
+        interpolation=config.interpolation,
+        progress=wrap,
+    )
+    shape = al.images.shape[1:3]
+    if min(shape) < max(config.grid, 2 ** (config.levels + 1)):
+        raise InputError(
+            f"the face is too small: a {shape[1]}x{shape[0]} canvas for a "
+            f"{config.grid}x{config.grid} grid"
+        )
+    ycc = np.stack([rgb_to_ycc(img) for img in al.images])
+    face = face_mask(shape, scheme, al.reference)
+    skin = skin_mask(shape, scheme, al.reference)
+    ycc[..., 0] = normalize_tone(ycc[..., 0], skin, config.tone, neutral=0)
+    timings["align"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    motion = tile_means(al.displacement, config.grid).astype(np.float32)
+    tiles = face_tiles(face, config.grid)
+    corr = tile_correlation(motion[:, tiles].transpose(1, 0, 2), config.correlation)
+    seg = segment_regions(
+        corr, tiles, config.k1, config.k2, max_regions=config.max_regions, progress=wrap
+    )
+    timings["regions"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    pyr = SteerablePyramid(shape, config.levels)
+    sigma = np.empty((n, pyr.n_bands - 1, config.grid, config.grid), dtype=np.float32)
+    for i in wrap(range(n), "pyramid"):
+        bands = pyr.decompose(ycc[i, ..., 0])
+        sigma[i] = tile_sigma(bands[:-1], shape, config.grid)
+    timings["pyramid"] = time.perf_counter() - t0
+
+    return ActorModel(
+        config=config,
+        scheme=scheme,
+        source=source,
+        prototype_names=list(names) if names is not None else [f"prototype {i}" for i in range(n)],
+        prototype_frames=[int(i) for i in frame_indices]
+        if frame_indices is not None
+        else list(range(n)),
+        frame_size=tuple(frames[0].shape[:2]),
+        box=al.box,
+        points=points,
+        similarities=al.similarities,
+        canvas_points=al.points,
+        reference=al.reference,
+        segments=al.segments,
+        images=ycc.astype(np.float32),
+        neutral_frame=np.asarray(frames[0], dtype=np.uint8),
+        face_mask=face,
+        skin_mask=skin,
+        tile_face=tiles,
+        tile_motion=motion,
+        regions=seg.labels,
+        within=seg.within,
+        region_candidates=seg.candidates,
+        region_scores=seg.scores,
+        region_cor=seg.mean_within,
+        eigenvalues=seg.eigenvalues,
+        sigma=sigma,
+        timings=timings,
+    )

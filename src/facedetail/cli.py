@@ -1,0 +1,405 @@
+"""The ``facedetail`` command line.
+
+Every command reports bad input as one line on stderr and exits with status 2
+(1 for an internal error; set ``FACEDETAIL_DEBUG=1`` for its traceback).
+Outputs are written to a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from ._errors import InputError
+
+__all__ = ["main"]
+
+
+def _progress(quiet: bool):
+    from tqdm import tqdm
+
+    def wrap(iterable: Iterable, desc: str, total: int | None = None) -> Iterable:
+        if quiet:
+            return iterable
+        return tqdm(
+            iterable,
+            desc=f"{desc:>8}",
+            total=total,
+            unit="",
+            leave=True,
+            file=sys.stderr,
+            dynamic_ncols=True,
+        )
+
+    return wrap
+
+
+def _say(args: argparse.Namespace, message: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(message, file=sys.stderr)
+
+
+def _frame_list(text: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise InputError("--frames needs a comma-separated list of frames")
+    return items
+
+
+def _resolve_frame(source, item: str) -> int:
+    """A frame given by index or by file name."""
+    if item.lstrip("-").isdigit():
+        i = int(item)
+        if not 0 <= i < len(source):
+            raise InputError(f"frame {i} is out of range: the input has {len(source)} frames")
+        return i
+    if item in source.names:
+        return source.names.index(item)
+    raise InputError(f"no frame or image named {item!r} in {source.path}")
+
+
+def _describe(names: Sequence[str], limit: int = 8) -> str:
+    shown = ", ".join(names[:limit])
+    return shown + (f", ... ({len(names) - limit} more)" if len(names) > limit else "")
+
+
+def _track_source(args: argparse.Namespace, source):
+    """Control points for every frame of ``source``: from --points or tracked by dlib."""
+    from .io import Track, read_track
+
+    if getattr(args, "points", None):
+        track = read_track(args.points)
+        points = np.full((len(source), track.n_points, 2), np.nan)
+        found = np.zeros(len(source), bool)
+        frames = np.asarray(track.frames)
+        if frames.min() < 0 or frames.max() >= len(source):
+            raise InputError(
+                f"{args.points}: frame {int(frames.max())} is out of range: "
+                f"{source.path} has {len(source)} frames"
+            )
+        points[frames] = np.where(track.found[:, None, None], track.points, np.nan)
+        found[frames] = track.found
+        return Track(points, found, source.fps, source.size, str(source.path), track.stable)
+    from .tracking import track_frames
+
+    wrap = _progress(args.quiet)
+    points, found = track_frames(wrap(source.iter_frames(), "track", len(source)))
+    return Track(points, found, source.fps, source.size, str(source.path))
+
+
+def _report_missing(args: argparse.Namespace, source, found: np.ndarray, what: str) -> None:
+    missing = [source.names[i] for i in np.flatnonzero(~found)]
+    if len(missing) == len(found):
+        raise InputError(f"{source.path}: no face found in any of its {len(found)} frames")
+    if missing:
+        _say(
+            args,
+            f"facedetail: no face in {len(missing)} of {len(found)} frames "
+            f"({_describe(missing)}): {what}",
+        )
+
+
+def cmd_track(args: argparse.Namespace) -> int:
+    from .io import open_source, write_track
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".npz", ".csv", ".json"):
+        raise InputError(f"{out}: the track file must end in .npz, .csv or .json")
+    t0 = time.perf_counter()
+    source = open_source(args.input)
+    track = _track_source(args, source)
+    _report_missing(args, source, track.found, "their points are NaN in the track")
+    if out.suffix.lower() == ".npz":
+        write_track(out, track)
+    else:
+        _write_points_text(out, track)
+    dt = time.perf_counter() - t0
+    print(
+        f"{out}: {len(track.found)} frames, {int(track.found.sum())} with a face, "
+        f"{track.n_points} points each, tracked in {dt:.1f} s "
+        f"({len(track.found) / dt:.0f} frames/s)"
+    )
+    return 0
+
+
+def _write_points_text(out: Path, track) -> None:
+    from .io import atomic_path
+
+    rows = np.flatnonzero(track.found)
+    with atomic_path(out) as tmp:
+        if out.suffix.lower() == ".json":
+            doc = {
+                "frames": rows.tolist(),
+                "fps": track.fps,
+                "points": np.round(track.points[rows], 3).tolist(),
+            }
+            tmp.write_text(json.dumps(doc))
+        else:
+            header = "frame," + ",".join(f"x{i},y{i}" for i in range(track.n_points))
+            data = np.column_stack([rows, track.points[rows].reshape(len(rows), -1)])
+            np.savetxt(
+                tmp,
+                data,
+                delimiter=",",
+                header=header,
+                comments="",
+                fmt=["%d"] + ["%.3f"] * (data.shape[1] - 1),
+            )
+
+
+def _build_config(args: argparse.Namespace):
+    from .actor import BuildConfig
+
+    return BuildConfig(
+        grid=args.grid,
+        levels=args.levels,
+        reference=args.reference,
+        tone=args.tone,
+        correlation=args.correlation,
+        k1=args.k1,
+        k2=args.k2,
+        max_regions=args.max_regions,
+    )
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    from .actor import build_actor_model
+    from .io import open_source
+    from .landmarks import scheme_for
+    from .model_file import save_model
+    from .prototypes import select_prototypes
+
+    out = Path(args.output)
+    config = _build_config(args)
+    config.validate()
+    t0 = time.perf_counter()
+    source = open_source(args.input)
+    track = _track_source(args, source)
+    t_track = time.perf_counter() - t0
+    _report_missing(args, source, track.found, "skipped")
+    try:
+        scheme = scheme_for(track.n_points, track.stable)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    found = track.found
+    if args.neutral is not None:
+        neutral = _resolve_frame(source, args.neutral)
+        if not found[neutral]:
+            raise InputError(f"the neutral frame {source.names[neutral]} has no face")
+    else:
+        neutral = int(np.flatnonzero(found)[0])
+    if args.frames:
+        chosen = [_resolve_frame(source, f) for f in _frame_list(args.frames)]
+        if args.neutral is not None:
+            chosen = [neutral, *[c for c in chosen if c != neutral]]
+        dupes = sorted({source.names[c] for c in chosen if chosen.count(c) > 1})
+        if dupes:
+            raise InputError(f"--frames lists {', '.join(dupes)} more than once")
+        faceless = [source.names[c] for c in chosen if not found[c]]
+        if faceless:
+            raise InputError(f"no face in the listed prototype(s) {_describe(faceless)}")
+    else:
+        if args.prototypes < 3:
+            raise InputError(f"need at least 3 prototypes, got --prototypes {args.prototypes}")
+        chosen = select_prototypes(track.points, scheme.stable, args.prototypes, neutral, found)
+    if len(chosen) < 3:
+        raise InputError(
+            f"only {len(chosen)} distinct prototype(s) could be chosen from "
+            f"{int(found.sum())} frames with a face: need at least 3"
+        )
+    frames = source.read(chosen)
+    model = build_actor_model(
+        frames,
+        track.points[chosen],
+        scheme,
+        config,
+        names=[source.names[c] for c in chosen],
+        frame_indices=chosen,
+        source=str(source.path),
+        progress=_progress(args.quiet),
+    )
+    model.timings = {"track": t_track, **model.timings}
+    t1 = time.perf_counter()
+    save_model(model, out)
+    model.timings["save"] = time.perf_counter() - t1
+    total = time.perf_counter() - t0
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in model.timings.items())
+    print(
+        f"{out}: {model.n_prototypes} prototypes, {model.n_regions} regions, "
+        f"{scheme.n_points} control points, canvas {model.box[2]}x{model.box[3]}; "
+        f"built in {total:.1f} s ({stages})"
+    )
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from .figures import write_inspection
+    from .model_file import load_model
+
+    model = load_model(args.model)
+    extra = {}
+    ref_fig = _reference_picture(model)
+    if ref_fig is not None:
+        extra["reference.png"] = ref_fig
+    else:
+        _say(args, f"facedetail: source {model.source} not readable: reference.png skipped")
+    paths = write_inspection(model, args.output, extra)
+    summary = Path(args.output) / "summary.json"
+    from .io import atomic_path
+
+    with atomic_path(summary) as tmp:
+        tmp.write_text(json.dumps(model.summary(), indent=2))
+    print(
+        json.dumps(
+            model.summary()["config"]
+            | {"prototypes": model.n_prototypes, "regions": model.n_regions}
+        )
+    )
+    for p in [*paths, summary]:
+        print(p)
+    return 0
+
+
+def _reference_picture(model):
+    """The most open-mouth prototype warped onto the neutral's shape, if the source is there."""
+    from .alignment import warp_to_reference
+    from .figures import reference_figure
+    from .io import open_source
+
+    try:
+        source = open_source(model.source)
+    except InputError:
+        return None
+    pts = model.canvas_points
+    if model.scheme.name == "dlib68":
+        opening = np.linalg.norm(pts[:, 66] - pts[:, 62], axis=-1)
+    else:
+        opening = np.linalg.norm(pts - pts[0], axis=-1).mean(axis=-1)
+    index = int(np.argmax(opening))
+    if index == 0 or model.prototype_frames[index] >= len(source):
+        return None
+    frame = source.read([model.prototype_frames[index]])[0]
+    image, _ = warp_to_reference(
+        frame,
+        pts[index],
+        pts[0],
+        model.segments,
+        model.similarities[index],
+        model.box,
+        model.config.warp,
+        model.config.interpolation,
+    )
+    return reference_figure(model, image, index)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="facedetail",
+        description="Detail-preserving facial expression synthesis from prototype frames.",
+    )
+    p.add_argument("--version", action="version", version=f"facedetail {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    t = sub.add_parser("track", help="track facial landmarks in a video or image folder")
+    t.add_argument("input", metavar="VIDEO_OR_DIR")
+    t.add_argument("-o", "--output", required=True, help="track file (.npz, .csv or .json)")
+    t.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    t.set_defaults(func=cmd_track, points=None)
+
+    b = sub.add_parser("build", help="build an actor model from a video or image folder")
+    b.add_argument("input", metavar="VIDEO_OR_DIR")
+    b.add_argument("-o", "--output", required=True, help="model file to write (.fdm)")
+    b.add_argument(
+        "--points",
+        metavar="FILE",
+        help="control points per frame (.npz track, .csv or .json markers) "
+        "instead of tracking with dlib",
+    )
+    b.add_argument(
+        "--prototypes",
+        type=int,
+        default=22,
+        metavar="N",
+        help="number of prototypes to choose automatically (default 22)",
+    )
+    b.add_argument(
+        "--frames",
+        metavar="LIST",
+        help="explicit prototypes: comma-separated frame indices or file names, the neutral first",
+    )
+    b.add_argument(
+        "--neutral",
+        metavar="FRAME",
+        help="the neutral frame (index or file name; default: the first)",
+    )
+    b.add_argument(
+        "--reference",
+        choices=("mean", "neutral"),
+        default="mean",
+        help="reference geometry (default: the prototypes' mean shape)",
+    )
+    b.add_argument(
+        "--tone",
+        choices=("match", "equalize", "none"),
+        default="match",
+        help="tone normalization of the luminance (default: match)",
+    )
+    b.add_argument(
+        "--correlation",
+        choices=("stacked", "x", "y", "mean"),
+        default="stacked",
+        help="how 2-D tile motion is correlated (default: stacked)",
+    )
+    b.add_argument("--grid", type=int, default=64, help="tiles per side (default 64)")
+    b.add_argument("--levels", type=int, default=3, help="pyramid levels below H0 (default 3)")
+    b.add_argument("--k1", type=float, default=0.0005, help="eq 5 region-count weight")
+    b.add_argument("--k2", type=float, default=0.5, help="eq 5 correlation weight")
+    b.add_argument(
+        "--max-regions",
+        type=int,
+        default=24,
+        help="largest region count eq 5 may choose (default 24)",
+    )
+    b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    b.set_defaults(func=cmd_build)
+
+    i = sub.add_parser("inspect", help="write pictures of every analysis step of a model")
+    i.add_argument("model", metavar="MODEL")
+    i.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs")
+    i.add_argument("-q", "--quiet", action="store_true")
+    i.set_defaults(func=cmd_inspect)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``facedetail`` command."""
+    args = _parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"facedetail: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("facedetail: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if os.environ.get("FACEDETAIL_DEBUG"):
+            raise
+        print(
+            f"facedetail: internal error: {exc.__class__.__name__}: {exc} "
+            "(FACEDETAIL_DEBUG=1 shows the traceback)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

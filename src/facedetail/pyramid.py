@@ -1,0 +1,271 @@
+"""The thesis's modified steerable pyramid (section 4.2.1, Figures 16-18).
+
+The image is split into a high band H0 and a low band L0.  Unlike the classic
+steerable pyramid, H0 is itself decomposed into four orientations (the
+"high-band enhancement"); L0 is decomposed into ``levels`` levels of four
+orientations, each level a factor two smaller than the one before, and the
+lowest band L3 (for three levels).  The orientation filters are first
+derivatives of a circular Gaussian steered to 0°, 90°, 30° and 120°, built in
+the frequency domain as ``-i cos(θ - θ_k) / √2`` angular masks on
+raised-cosine (log-frequency) radial masks, as in Simoncelli's steerable
+pyramid.  Because the four angles form two orthogonal pairs,
+``Σ_k cos²(θ - θ_k) / 2 = 1`` and the transform is a tight frame: collapsing
+with the conjugate masks reconstructs the image exactly.
+
+Two details make the reconstruction exact to float precision for every image
+size:
+
+* An odd (derivative) filter is imaginary in the Fourier domain, so it cannot
+  carry the self-conjugate Nyquist row and column of an even-sized image
+  (their real part is lost).  Those frequencies lie entirely in H0; they are
+  routed, with a real unit mask, into the 0° band (Nyquist column) and the 90°
+  band (Nyquist row).
+* Down-sampling crops the spectrum to ``ceil(n / 2)`` samples per axis, which
+  holds every frequency the low-pass mask lets through for odd and even sizes
+  alike, and rescales it so that bands keep the image's amplitude.
+
+Angles are measured from the column (x) axis towards the row (y) axis, i.e.
+clockwise on screen, the convention of pyrtools' ``SteerablePyramidFreq``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import fft as sfft
+
+__all__ = ["ORIENTATIONS", "SteerablePyramid"]
+
+#: The thesis's orientations in degrees, in the thesis's order.
+ORIENTATIONS: tuple[float, ...] = (0.0, 90.0, 30.0, 120.0)
+
+
+def _freq_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Radius and angle of the rfft2 frequency grid, Nyquist at radius 1."""
+    h, w = shape
+    fy = sfft.fftfreq(h) * 2.0
+    fx = sfft.rfftfreq(w) * 2.0
+    fy, fx = np.meshgrid(fy, fx, indexing="ij")
+    return np.hypot(fx, fy), np.arctan2(fy, fx)
+
+
+def _raised_cosine(radius: np.ndarray, upper: float) -> np.ndarray:
+    """High-pass raised cosine in log2 frequency: 0 below ``upper - 1``, 1 above ``upper``."""
+    with np.errstate(divide="ignore"):
+        logr = np.log2(radius)
+    x = np.clip(logr - upper, -1.0, 0.0)
+    return np.cos(np.pi / 2.0 * x)
+
+
+def _complement(mask: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.clip(1.0 - mask * mask, 0.0, 1.0))
+
+
+def _angle_masks(angle: np.ndarray) -> list[np.ndarray]:
+    return [(-1j) * np.cos(angle - np.deg2rad(theta)) / np.sqrt(2.0) for theta in ORIENTATIONS]
+
+
+def _crop_shape(shape: tuple[int, int]) -> tuple[int, int]:
+    return (shape[0] + 1) // 2, (shape[1] + 1) // 2
+
+
+def _crop(spec: np.ndarray, shape: tuple[int, int], new: tuple[int, int]) -> np.ndarray:
+    """Keep the low frequencies of an rfft2 spectrum for an image of size ``new``."""
+    h2, w2 = new
+    top = (h2 + 1) // 2
+    bottom = h2 // 2
+    rows = np.concatenate([spec[:top], spec[spec.shape[0] - bottom :]]) if bottom else spec[:top]
+    out = rows[:, : w2 // 2 + 1]
+    return out * (h2 * w2 / (shape[0] * shape[1]))
+
+
+def _pad(spec: np.ndarray, small: tuple[int, int], shape: tuple[int, int]) -> np.ndarray:
+    """Adjoint of :func:`_crop` up to the amplitude factor: zero-pad to ``shape``."""
+    h2, w2 = small
+    h, w = shape
+    out = np.zeros((h, w // 2 + 1), dtype=spec.dtype)
+    top = (h2 + 1) // 2
+    bottom = h2 // 2
+    out[:top, : spec.shape[1]] = spec[:top]
+    if bottom:
+        out[h - bottom :, : spec.shape[1]] = spec[top:]
+    return out * (h * w / (h2 * w2))
+
+
+@dataclass(frozen=True)
+class _Level:
+    shape: tuple[int, int]
+    band_masks: tuple[np.ndarray, ...]  # complex, himask * angle mask
+    low_mask: np.ndarray  # real
+
+
+class SteerablePyramid:
+    """Analysis/synthesis operator of the modified steerable pyramid for one image size.
+
+    The masks depend only on the image size, so one instance serves every
+    image of that size; build it once and reuse it.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        ``(height, width)`` of the images to decompose; any size of at least
+        ``2 ** (levels + 1)`` pixels per side, odd sizes included.
+    levels : int, optional
+        Number of band-pass levels below H0 (the thesis uses 3).
+
+    Attributes
+    ----------
+    band_names : list of str
+        ``"H0/0"``, ``"H0/90"``, ..., ``"H3/120"``, ``"L3"``: the thesis's
+        naming (Figure 18), high bands first, the lowest band last.
+    band_shapes : list of tuple of int
+        The array shape of every band.
+    band_scales : list of int
+        The down-sampling factor of every band relative to the image.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> image = np.random.default_rng(0).random((65, 80))
+    >>> pyr = SteerablePyramid(image.shape)
+    >>> bands = pyr.decompose(image)
+    >>> len(bands), pyr.band_names[0], pyr.band_names[-1]
+    (17, 'H0/0', 'L3')
+    >>> bool(np.allclose(pyr.collapse(bands), image))
+    True
+    """
+
+    def __init__(self, shape: tuple[int, int], levels: int = 3) -> None:
+        shape = (int(shape[0]), int(shape[1]))
+        if levels < 1:
+            raise ValueError(f"levels must be at least 1, got {levels}")
+        if min(shape) < 2 ** (levels + 1):
+            raise ValueError(
+                f"image of size {shape[0]}x{shape[1]} is too small for a {levels}-level "
+                f"pyramid (needs at least {2 ** (levels + 1)} pixels per side)"
+            )
+        self.shape = shape
+        self.levels = levels
+
+        radius, angle = _freq_grid(shape)
+        hi0 = _raised_cosine(radius, 0.0)
+        self._lo0 = _complement(hi0)
+        masks = _angle_masks(angle)
+        h, w = shape
+        # Nyquist row / column: self-conjugate, so real masks are needed there.
+        if w % 2 == 0:
+            for k, m in enumerate(masks):
+                m[:, -1] = 1.0 if k == 0 else 0.0
+        if h % 2 == 0:
+            for k, m in enumerate(masks):
+                m[h // 2, : (-1 if w % 2 == 0 else None)] = 1.0 if k == 1 else 0.0
+        self._h0_angles = tuple(masks)
+        self._h0_masks = tuple(hi0 * m for m in masks)
+
+        self._levels: list[_Level] = []
+        level_shape = shape
+        for _ in range(levels):
+            radius, angle = _freq_grid(level_shape)
+            himask = _raised_cosine(radius, -1.0)
+            self._levels.append(
+                _Level(
+                    shape=level_shape,
+                    band_masks=tuple(himask * m for m in _angle_masks(angle)),
+                    low_mask=_complement(himask),
+                )
+            )
+            level_shape = _crop_shape(level_shape)
+        self._lowest_shape = level_shape
+
+        names, shapes, scales = [], [], []
+        for theta in ORIENTATIONS:
+            names.append(f"H0/{theta:g}")
+            shapes.append(shape)
+            scales.append(1)
+        for j, level in enumerate(self._levels):
+            for theta in ORIENTATIONS:
+                names.append(f"H{j + 1}/{theta:g}")
+                shapes.append(level.shape)
+                scales.append(2**j)
+        names.append(f"L{levels}")
+        shapes.append(level_shape)
+        scales.append(2**levels)
+        self.band_names: list[str] = names
+        self.band_shapes: list[tuple[int, int]] = shapes
+        self.band_scales: list[int] = scales
+
+    @property
+    def n_bands(self) -> int:
+        """Number of bands, the lowest included."""
+        return len(self.band_names)
+
+    def decompose(self, image: np.ndarray) -> list[np.ndarray]:
+        """Split an image into its bands ("make-pyramid").
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W)
+            A real single-channel image of the pyramid's size.
+
+        Returns
+        -------
+        list of ndarray
+            The bands in the order of :attr:`band_names`, in the image's
+            float precision (float32 stays float32, everything else float64).
+        """
+        image = np.asarray(image)
+        if image.shape != self.shape:
+            raise ValueError(
+                f"image has shape {image.shape}, the pyramid was built for {self.shape}"
+            )
+        dtype = np.float32 if image.dtype == np.float32 else np.float64
+        spec = sfft.rfft2(image.astype(np.float64, copy=False))
+        bands = [
+            sfft.irfft2(spec * m, s=self.shape).astype(dtype, copy=False) for m in self._h0_masks
+        ]
+        low = spec * self._lo0
+        for j, level in enumerate(self._levels):
+            bands.extend(
+                sfft.irfft2(low * m, s=level.shape).astype(dtype, copy=False)
+                for m in level.band_masks
+            )
+            nxt = self._levels[j + 1].shape if j + 1 < self.levels else self._lowest_shape
+            low = _crop(low * level.low_mask, level.shape, nxt)
+        bands.append(sfft.irfft2(low, s=self._lowest_shape).astype(dtype, copy=False))
+        return bands
+
+    def collapse(self, bands: list[np.ndarray]) -> np.ndarray:
+        """Rebuild the image from its bands ("collapse-pyramid").
+
+        Parameters
+        ----------
+        bands : list of ndarray
+            Bands in the order and shapes of :attr:`band_names` /
+            :attr:`band_shapes`, e.g. from :meth:`decompose`, possibly edited.
+
+        Returns
+        -------
+        ndarray, shape (H, W)
+            The image, float64 (float32 if the bands are float32).
+        """
+        if len(bands) != self.n_bands:
+            raise ValueError(f"expected {self.n_bands} bands, got {len(bands)}")
+        for name, band, shape in zip(self.band_names, bands, self.band_shapes, strict=True):
+            if band.shape != shape:
+                raise ValueError(f"band {name} has shape {band.shape}, expected {shape}")
+        dtype = np.float32 if all(b.dtype == np.float32 for b in bands) else np.float64
+        low = sfft.rfft2(np.asarray(bands[-1], dtype=np.float64))
+        offset = 4 + 4 * self.levels
+        for j in range(self.levels - 1, -1, -1):
+            level = self._levels[j]
+            small = self._levels[j + 1].shape if j + 1 < self.levels else self._lowest_shape
+            acc = _pad(low, small, level.shape) * level.low_mask
+            offset -= 4
+            for m, band in zip(level.band_masks, bands[offset : offset + 4], strict=True):
+                acc += sfft.rfft2(np.asarray(band, dtype=np.float64)) * np.conj(m)
+            low = acc
+        spec = low * self._lo0
+        for m, band in zip(self._h0_masks, bands[:4], strict=True):
+            spec += sfft.rfft2(np.asarray(band, dtype=np.float64)) * np.conj(m)
+        return sfft.irfft2(spec, s=self.shape).astype(dtype, copy=False)
