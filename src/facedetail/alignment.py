@@ -84,14 +84,26 @@ def invert_affine(matrix: np.ndarray) -> np.ndarray:
     return cv2.invertAffineTransform(np.asarray(matrix, dtype=np.float64))
 
 
+# BT.601 luma and scaled colour differences (the JPEG / OpenCV YCrCb layout), exact inverse.
+_RGB_TO_YCC = np.array(
+    [[0.299, 0.587, 0.114], [0.5, -0.418688, -0.081312], [-0.168736, -0.331264, 0.5]]
+)
+_YCC_TO_RGB = np.linalg.inv(_RGB_TO_YCC)
+_CHROMA_OFFSET = np.array([0.0, 0.5, 0.5])
+
+
 def rgb_to_ycc(rgb: np.ndarray) -> np.ndarray:
-    """RGB (float, 0..1) to Y, Cr, Cb (BT.601, 0..1)."""
-    return cv2.cvtColor(np.asarray(rgb, dtype=np.float32), cv2.COLOR_RGB2YCrCb)
+    """RGB (float, 0..1) to Y, Cr, Cb (BT.601, chroma centred on 0.5), float32."""
+    rgb = np.asarray(rgb, dtype=np.float32)
+    return (rgb @ _RGB_TO_YCC.T.astype(np.float32) + _CHROMA_OFFSET.astype(np.float32)).astype(
+        np.float32
+    )
 
 
 def ycc_to_rgb(ycc: np.ndarray) -> np.ndarray:
     """Inverse of :func:`rgb_to_ycc`."""
-    return cv2.cvtColor(np.asarray(ycc, dtype=np.float32), cv2.COLOR_YCrCb2RGB)
+    ycc = np.asarray(ycc, dtype=np.float32) - _CHROMA_OFFSET.astype(np.float32)
+    return (ycc @ _YCC_TO_RGB.T.astype(np.float32)).astype(np.float32)
 
 
 def _fill(shape: tuple[int, int], polygons: Iterable[np.ndarray]) -> np.ndarray:

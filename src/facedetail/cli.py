@@ -42,9 +42,9 @@ def _progress(quiet: bool):
     return wrap
 
 
-def _say(args: argparse.Namespace, message: str) -> None:
-    if not getattr(args, "quiet", False):
-        print(message, file=sys.stderr)
+def _say(message: str) -> None:
+    """A notice for the user (always shown; --quiet only hides progress bars)."""
+    print(f"facedetail: {message}", file=sys.stderr)
 
 
 def _frame_list(text: str) -> list[str]:
@@ -95,16 +95,12 @@ def _track_source(args: argparse.Namespace, source):
     return Track(points, found, source.fps, source.size, str(source.path))
 
 
-def _report_missing(args: argparse.Namespace, source, found: np.ndarray, what: str) -> None:
+def _report_missing(source, found: np.ndarray, what: str) -> None:
     missing = [source.names[i] for i in np.flatnonzero(~found)]
     if len(missing) == len(found):
         raise InputError(f"{source.path}: no face found in any of its {len(found)} frames")
     if missing:
-        _say(
-            args,
-            f"facedetail: no face in {len(missing)} of {len(found)} frames "
-            f"({_describe(missing)}): {what}",
-        )
+        _say(f"no face in {len(missing)} of {len(found)} frames ({_describe(missing)}): {what}")
 
 
 def cmd_track(args: argparse.Namespace) -> int:
@@ -116,7 +112,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     source = open_source(args.input)
     track = _track_source(args, source)
-    _report_missing(args, source, track.found, "their points are NaN in the track")
+    _report_missing(source, track.found, "their points are NaN in the track")
     if out.suffix.lower() == ".npz":
         write_track(out, track)
     else:
@@ -180,11 +176,13 @@ def cmd_build(args: argparse.Namespace) -> int:
     out = Path(args.output)
     config = _build_config(args)
     config.validate()
+    if not args.frames and args.prototypes < 3:
+        raise InputError(f"need at least 3 prototypes, got --prototypes {args.prototypes}")
     t0 = time.perf_counter()
     source = open_source(args.input)
     track = _track_source(args, source)
     t_track = time.perf_counter() - t0
-    _report_missing(args, source, track.found, "skipped")
+    _report_missing(source, track.found, "skipped")
     try:
         scheme = scheme_for(track.n_points, track.stable)
     except ValueError as exc:
@@ -203,12 +201,12 @@ def cmd_build(args: argparse.Namespace) -> int:
         dupes = sorted({source.names[c] for c in chosen if chosen.count(c) > 1})
         if dupes:
             raise InputError(f"--frames lists {', '.join(dupes)} more than once")
+        if len(chosen) < 3:
+            raise InputError(f"need at least 3 prototypes, got {len(chosen)} in --frames")
         faceless = [source.names[c] for c in chosen if not found[c]]
         if faceless:
             raise InputError(f"no face in the listed prototype(s) {_describe(faceless)}")
     else:
-        if args.prototypes < 3:
-            raise InputError(f"need at least 3 prototypes, got --prototypes {args.prototypes}")
         chosen = select_prototypes(track.points, scheme.stable, args.prototypes, neutral, found)
     if len(chosen) < 3:
         raise InputError(
@@ -250,7 +248,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     if ref_fig is not None:
         extra["reference.png"] = ref_fig
     else:
-        _say(args, f"facedetail: source {model.source} not readable: reference.png skipped")
+        _say(f"source {model.source} not readable: reference.png skipped")
     paths = write_inspection(model, args.output, extra)
     summary = Path(args.output) / "summary.json"
     from .io import atomic_path

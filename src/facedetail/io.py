@@ -38,7 +38,15 @@ import numpy as np
 
 from ._errors import InputError
 
-__all__ = ["FrameSource", "Track", "atomic_path", "open_source", "read_track", "write_track"]
+__all__ = [
+    "FrameSource",
+    "Track",
+    "atomic_path",
+    "open_source",
+    "read_track",
+    "write_track",
+    "write_video",
+]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
@@ -360,3 +368,57 @@ def write_track(path: str | os.PathLike, track: Track) -> None:
             frame_size=np.array(track.frame_size or (0, 0)),
             source=track.source,
         )
+
+
+def write_video(
+    path: str | os.PathLike,
+    frames: Iterator[np.ndarray] | Sequence[np.ndarray],
+    fps: float,
+    crf: int = 16,
+) -> int:
+    """Encode RGB uint8 frames as H.264 (yuv420p) with PyAV, atomically.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Output file (``.mp4``, ``.mov`` or ``.mkv``).
+    frames : iterable of ndarray, shape (H, W, 3), uint8
+        Frames of one size; odd sizes are padded by one pixel (H.264 needs even).
+    fps : float
+    crf : int
+        x264 quality (lower is better; 16 is visually lossless for faces).
+
+    Returns
+    -------
+    int
+        Number of frames written.
+    """
+    from fractions import Fraction
+
+    import av
+
+    count = 0
+    with atomic_path(path) as tmp:
+        with av.open(str(tmp), mode="w") as container:
+            stream = None
+            for frame in frames:
+                frame = np.asarray(frame, dtype=np.uint8)
+                if stream is None:
+                    h, w = frame.shape[:2]
+                    stream = container.add_stream(
+                        "libx264", rate=Fraction(fps).limit_denominator(1001)
+                    )
+                    stream.width, stream.height = w + w % 2, h + h % 2
+                    stream.pix_fmt = "yuv420p"
+                    stream.options = {"crf": str(crf)}
+                if frame.shape[0] % 2 or frame.shape[1] % 2:
+                    frame = np.pad(
+                        frame, ((0, frame.shape[0] % 2), (0, frame.shape[1] % 2), (0, 0)), "edge"
+                    )
+                video_frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), "rgb24")
+                container.mux(stream.encode(video_frame))
+                count += 1
+            if stream is None:
+                raise InputError(f"{path}: no frames to write")
+            container.mux(stream.encode(None))
+    return count
