@@ -16,6 +16,7 @@ transcription of the paper that the tests compare it with.
 
 from __future__ import annotations
 
+import cv2
 import numba
 import numpy as np
 
@@ -106,6 +107,7 @@ def field_map(
     a: float = 2.0,
     b: float = 2.0,
     p: float = 0.5,
+    step: int = 1,
 ) -> np.ndarray:
     """Source position of every destination pixel under Beier–Neely field morphing.
 
@@ -120,6 +122,10 @@ def field_map(
         The paper's weight parameters: ``a`` (pixels) keeps the weight finite
         on a line, ``b`` sets how fast influence falls with distance, ``p`` how
         much longer lines count.
+    step : int
+        Evaluate the field on every ``step``-th pixel only (including the last
+        row and column) and interpolate bilinearly in between: the field is
+        smooth, and this costs ``1 / step**2`` of the full evaluation.
 
     Returns
     -------
@@ -127,11 +133,25 @@ def field_map(
         ``map[y, x] = (x_src, y_src)``, ready for :func:`cv2.remap`.
     """
     dst, src = _check_lines(dst_lines, src_lines)
-    ys = np.arange(shape[0], dtype=np.float64)
-    xs = np.arange(shape[1], dtype=np.float64)
+    if step < 1:
+        raise ValueError(f"step must be a positive integer, got {step}")
+    # Samples every `step` pixels, reaching past the last row and column when needed.
+    ys = np.arange(0, shape[0] - 1 + step, step, dtype=np.float64)
+    xs = np.arange(0, shape[1] - 1 + step, step, dtype=np.float64)
     out = np.empty((ys.size, xs.size, 2), dtype=np.float64)
     _field_kernel(dst, src, xs, ys, float(a), float(b), float(p), out)
-    return out.astype(np.float32)
+    out = out.astype(np.float32)
+    if step == 1:
+        return out
+    # Bilinear interpolation between the samples (pixel x, y reads sample x / step, y / step).
+    scale = np.array([[1.0 / step, 0.0, 0.0], [0.0, 1.0 / step, 0.0]])
+    return cv2.warpAffine(
+        out,
+        scale,
+        (shape[1], shape[0]),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
 
 
 def field_map_reference(

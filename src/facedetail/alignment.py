@@ -206,17 +206,36 @@ class Alignment:
     displacement: np.ndarray
 
 
+def _fast_side(start: int, size: int, limit: int) -> tuple[int, int]:
+    """Grow ``[start, start + size)`` to an FFT-friendly length inside ``[0, limit)``."""
+    from scipy.fft import next_fast_len
+
+    n = next_fast_len(size, real=True)
+    while n > limit:  # the frame is too small: the largest fast length that fits
+        n -= 1
+        while next_fast_len(n, real=True) != n:
+            n -= 1
+    start = start - (n - size) // 2
+    return int(min(max(start, 0), limit - n)), int(n)
+
+
 def canvas_box(
     points: np.ndarray, frame_shape: tuple[int, int], margin: float = 0.12
 ) -> tuple[int, int, int, int]:
-    """Box around all points, widened by ``margin`` of its size, inside the frame."""
+    """Box around all points, widened by ``margin`` of its size, inside the frame.
+
+    Its sides are FFT-friendly lengths (products of small primes), which
+    makes the pyramid about twice as fast as on arbitrary sizes.
+    """
     lo = points.reshape(-1, 2).min(axis=0)
     hi = points.reshape(-1, 2).max(axis=0)
     pad = (hi - lo) * margin
     x0, y0 = np.floor(np.maximum(lo - pad, 0)).astype(int)
     x1 = int(np.ceil(min(hi[0] + pad[0], frame_shape[1])))
     y1 = int(np.ceil(min(hi[1] + pad[1], frame_shape[0])))
-    return int(x0), int(y0), x1 - int(x0), y1 - int(y0)
+    x0, w = _fast_side(int(x0), x1 - int(x0), frame_shape[1])
+    y0, h = _fast_side(int(y0), y1 - int(y0), frame_shape[0])
+    return x0, y0, w, h
 
 
 def border_lines(shape: tuple[int, int], per_side: int = 4) -> np.ndarray:

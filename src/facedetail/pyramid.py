@@ -175,6 +175,7 @@ class SteerablePyramid:
                     low_mask=_complement(himask),
                 )
             )
+
             level_shape = _crop_shape(level_shape)
         self._lowest_shape = level_shape
 
@@ -235,37 +236,71 @@ class SteerablePyramid:
         bands.append(sfft.irfft2(low, s=self._lowest_shape).astype(dtype, copy=False))
         return bands
 
-    def collapse(self, bands: list[np.ndarray]) -> np.ndarray:
+    def collapse(self, bands: list[np.ndarray | None]) -> np.ndarray:
         """Rebuild the image from its bands ("collapse-pyramid").
 
         Parameters
         ----------
-        bands : list of ndarray
+        bands : list of ndarray or None
             Bands in the order and shapes of :attr:`band_names` /
-            :attr:`band_shapes`, e.g. from :meth:`decompose`, possibly edited.
+            :attr:`band_shapes`, e.g. from :meth:`decompose`, possibly edited;
+            None stands for a band of zeros (and costs nothing).
 
         Returns
         -------
         ndarray, shape (H, W)
-            The image, float64 (float32 if the bands are float32).
+            The image, float64; float32 (computed in single precision) if every
+            band given is float32.
         """
         if len(bands) != self.n_bands:
             raise ValueError(f"expected {self.n_bands} bands, got {len(bands)}")
         for name, band, shape in zip(self.band_names, bands, self.band_shapes, strict=True):
-            if band.shape != shape:
+            if band is not None and band.shape != shape:
                 raise ValueError(f"band {name} has shape {band.shape}, expected {shape}")
-        dtype = np.float32 if all(b.dtype == np.float32 for b in bands) else np.float64
-        low = sfft.rfft2(np.asarray(bands[-1], dtype=np.float64))
+        given = [b for b in bands if b is not None]
+        single = bool(given) and all(b.dtype == np.float32 for b in given)
+        ftype = np.float32 if single else np.float64
+        h0_conj, lo0, levels = self._conj(single)
+
+        def spectrum(band: np.ndarray) -> np.ndarray:
+            return sfft.rfft2(np.asarray(band, dtype=ftype))
+
+        lowest = self._lowest_shape
+        low = (
+            spectrum(bands[-1])
+            if bands[-1] is not None
+            else np.zeros((lowest[0], lowest[1] // 2 + 1), np.complex64 if single else complex)
+        )
         offset = 4 + 4 * self.levels
         for j in range(self.levels - 1, -1, -1):
-            level = self._levels[j]
-            small = self._levels[j + 1].shape if j + 1 < self.levels else self._lowest_shape
-            acc = _pad(low, small, level.shape) * level.low_mask
+            shape = self._levels[j].shape
+            conj_masks, low_mask = levels[j]
+            small = self._levels[j + 1].shape if j + 1 < self.levels else lowest
+            acc = _pad(low, small, shape) * low_mask
             offset -= 4
-            for m, band in zip(level.band_masks, bands[offset : offset + 4], strict=True):
-                acc += sfft.rfft2(np.asarray(band, dtype=np.float64)) * np.conj(m)
+            for m, band in zip(conj_masks, bands[offset : offset + 4], strict=True):
+                if band is not None:
+                    acc += spectrum(band) * m
             low = acc
-        spec = low * self._lo0
-        for m, band in zip(self._h0_masks, bands[:4], strict=True):
-            spec += sfft.rfft2(np.asarray(band, dtype=np.float64)) * np.conj(m)
-        return sfft.irfft2(spec, s=self.shape).astype(dtype, copy=False)
+        spec = low * lo0
+        for m, band in zip(h0_conj, bands[:4], strict=True):
+            if band is not None:
+                spec += spectrum(band) * m
+        return sfft.irfft2(spec, s=self.shape).astype(ftype, copy=False)
+
+    def _conj(self, single: bool):
+        """Conjugate synthesis masks, double or single precision (cached)."""
+        key = "_conj32" if single else "_conj64"
+        if not hasattr(self, key):
+            cast = (lambda m: m.astype(np.complex64)) if single else (lambda m: m)
+            real = (lambda m: m.astype(np.float32)) if single else (lambda m: m)
+            value = (
+                tuple(cast(np.conj(m)) for m in self._h0_masks),
+                real(self._lo0),
+                [
+                    (tuple(cast(np.conj(m)) for m in lv.band_masks), real(lv.low_mask))
+                    for lv in self._levels
+                ],
+            )
+            setattr(self, key, value)
+        return getattr(self, key)
