@@ -3,7 +3,6 @@ import pytest
 
 from facedetail.animation import (
     hold_choices,
-    identity_distance,
     retarget,
     solve_temporal,
     temporal_weights,
@@ -65,7 +64,6 @@ def test_retargeting_moves_the_actor_like_the_driver():
     out = retarget(driver, 0, actor, scheme)
     np.testing.assert_allclose(out[0], actor, atol=1e-9)
     np.testing.assert_allclose(out[1] - actor, smile * 2.0, atol=1e-6)  # scaled to the actor
-    assert identity_distance(driver0, actor, scheme) < 1e-9
 
 
 def test_temporal_weights_on_a_real_track(small_model, short_track):

@@ -30,21 +30,9 @@ import scipy.sparse as sp
 
 from .alignment import apply_affine, fit_similarity
 from .landmarks import PointScheme
-from .prototypes import expression_distances, normalized_shapes
 from .synthesis import Selection, Synthesizer, simplex_least_squares
 
-__all__ = [
-    "IDENTITY_THRESHOLD",
-    "animate",
-    "hold_choices",
-    "identity_distance",
-    "retarget",
-    "solve_temporal",
-    "temporal_weights",
-]
-
-#: ``identity_distance`` above which ``retarget="auto"`` treats the driver as another person.
-IDENTITY_THRESHOLD = 0.08
+__all__ = ["animate", "hold_choices", "retarget", "solve_temporal", "temporal_weights"]
 
 
 def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
@@ -173,19 +161,6 @@ def hold_choices(
         second[t] = current
         alpha[t] = np.where(fading, (since + 1) / (fade + 1), 0.0)
     return first, second, alpha
-
-
-def identity_distance(
-    driver_neutral: np.ndarray, actor_neutral: np.ndarray, scheme: PointScheme
-) -> float:
-    """How unlike the actor's neutral face the driver's neutral face is.
-
-    RMS point distance after a similarity fit on the stable points, in units
-    of the actor's face size.  Expression changes (mouth, brows) move few
-    points; another person's proportions move all of them.
-    """
-    shapes = normalized_shapes(np.stack([actor_neutral, driver_neutral]), scheme.stable, 0)
-    return float(expression_distances(shapes, 0)[1])
 
 
 def retarget(

@@ -298,6 +298,195 @@ def _reference_picture(model):
     return reference_figure(model, image, index)
 
 
+def _target_points(args: argparse.Namespace, model):
+    """Target control points (and the real frame, if any) for ``synthesize``."""
+    from .io import open_source, read_track
+    from .tracking import LandmarkTracker
+
+    if bool(args.points) == bool(args.source):
+        raise InputError("give the target points with --points FILE or --from VIDEO")
+    if args.points:
+        track = read_track(args.points)
+        rows = np.flatnonzero(track.found)
+        if args.frame is None:
+            if len(rows) != 1:
+                raise InputError(f"{args.points} holds {len(rows)} frames: choose one with "
+                                 "--frame N")
+            row = rows[0]
+        else:
+            hits = np.flatnonzero((np.asarray(track.frames) == args.frame) & track.found)
+            if not hits.size:
+                raise InputError(f"{args.points}: no points for frame {args.frame}")
+            row = hits[0]
+        return track.points[row], None
+    source = open_source(args.source)
+    index = 0 if args.frame is None else args.frame
+    if not 0 <= index < len(source):
+        raise InputError(f"frame {index} is out of range: {source.path} has {len(source)} "
+                         "frames")
+    frame = source.read([index])[0]
+    points = LandmarkTracker()(frame)
+    if points is None:
+        raise InputError(f"{source.path}: no face in frame {index}")
+    return points, frame
+
+
+def _check_against_model(points: np.ndarray, model, what: str) -> None:
+    if points.shape[-2] != model.scheme.n_points:
+        raise InputError(f"{what} has {points.shape[-2]} control points per frame, the model "
+                         f"{model.scheme.n_points}")
+
+
+def _pose_normalized(model, frame: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """A real frame moved into the neutral's head position (for side-by-sides)."""
+    import cv2
+
+    from .alignment import fit_similarity
+
+    stable = list(model.scheme.stable)
+    sim = fit_similarity(points[stable], model.points[0][stable])
+    h, w = frame.shape[:2]
+    return cv2.warpAffine(frame, sim, (w, h), flags=cv2.INTER_CUBIC,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+def _synthesizer(args: argparse.Namespace, model):
+    from .synthesis import Synthesizer
+
+    return Synthesizer(model, auto_threshold=args.auto_threshold, warp_step=args.warp_step)
+
+
+def _warnings_to_notices():
+    """Show library warnings (clamped weights) as one-line notices."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        _say(f"warning: {message}")
+
+    warnings.showwarning = show
+
+
+def cmd_synthesize(args: argparse.Namespace) -> int:
+    from .io import atomic_path
+    from .model_file import load_model
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise InputError(f"{out}: the output image must end in .png or .jpg")
+    model = load_model(args.model)
+    points, real = _target_points(args, model)
+    _check_against_model(points, model, "the target")
+    _warnings_to_notices()
+    synth = _synthesizer(args, model)
+    t0 = time.perf_counter()
+    try:
+        image, sel = synth.synthesize(points, args.mode)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    dt = time.perf_counter() - t0
+    if args.compare and real is not None:
+        image = np.concatenate([_pose_normalized(model, real, points), image], axis=1)
+    import imageio.v3 as iio
+
+    with atomic_path(out) as tmp:
+        iio.imwrite(tmp, image, extension=out.suffix)
+    modes = {m: sel.modes.count(m) for m in dict.fromkeys(sel.modes)}
+    print(f"{out}: mode {args.mode} ({', '.join(f'{v} {k}' for k, v in modes.items())} "
+          f"regions), largest weight per region {np.median(sel.weights.max(1)):.2f} "
+          f"(median), points missed by {sel.residual.mean():.2f} px RMS; {dt * 1e3:.0f} ms"
+          + ("; left: the real frame, right: synthesized" if args.compare and real is not None
+             else ""))
+    return 0
+
+
+def _drive_points(args: argparse.Namespace, model):
+    """Control points of the driving performance, interpolated where no face was found."""
+    from .io import open_source, read_track
+    from .tracking import interpolate_missing, track_frames
+
+    drive = Path(args.drive)
+    if drive.suffix.lower() in (".npz", ".csv", ".json"):
+        track = read_track(drive)
+        points, found, fps = track.points, track.found, track.fps
+        names = [f"row {i}" for i in range(len(points))]
+        own = drive.suffix.lower() == ".npz" and _same_file(track.source, model.source)
+        own = own or drive.suffix.lower() != ".npz"  # a marker file is the actor's own motion
+    else:
+        source = open_source(drive)
+        points, found = track_frames(_progress(args.quiet)(source.iter_frames(), "track",
+                                                           len(source)))
+        fps, names = source.fps, source.names
+        own = _same_file(str(source.path), model.source)
+    _check_against_model(points, model, str(drive))
+    missing = int((~found).sum())
+    if missing == len(found):
+        raise InputError(f"{drive}: no face found in any of its {len(found)} frames")
+    if missing:
+        bad = [names[i] for i in np.flatnonzero(~found)]
+        _say(f"no face in {missing} of {len(found)} frames ({_describe(bad)}): interpolated")
+        points = interpolate_missing(points, found)
+    return points, fps, own
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except OSError:
+        return False
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    from .animation import animate, retarget
+    from .io import atomic_path, write_video
+    from .model_file import load_model
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".mp4", ".mov", ".mkv"):
+        raise InputError(f"{out}: the output video must end in .mp4, .mov or .mkv")
+    if args.lam < 0:
+        raise InputError(f"--lambda must not be negative, got {args.lam}")
+    if args.hold < 1 or args.fade < 0:
+        raise InputError("--hold must be at least 1 and --fade not negative")
+    model = load_model(args.model)
+    points, fps, own = _drive_points(args, model)
+    do_retarget = {"yes": True, "no": False, "auto": not own}[args.retarget]
+    if do_retarget:
+        points = retarget(points, args.driver_neutral, model.points[0], model.scheme)
+    _warnings_to_notices()
+    synth = _synthesizer(args, model)
+    frames_dir = Path(args.frames_dir) if args.frames_dir else None
+    t0 = time.perf_counter()
+    frames = animate(synth, points, args.mode, args.lam, args.hold, args.fade,
+                     progress=_progress(args.quiet))
+
+    def frames_out():
+        import imageio.v3 as iio
+
+        for i, frame in enumerate(frames):
+            if frames_dir is not None:
+                with atomic_path(frames_dir / f"frame_{i:05d}.png") as tmp:
+                    iio.imwrite(tmp, frame, extension=".png")
+            yield frame
+
+    count = write_video(out, frames_out(), fps or 30.0)
+    dt = time.perf_counter() - t0
+    print(f"{out}: {count} frames at {fps:g} fps, mode {args.mode}, lambda {args.lam:g}, "
+          f"retargeted: {'yes' if do_retarget else 'no'}; {dt:.1f} s "
+          f"({1e3 * dt / count:.0f} ms per frame, weights and encoding included)")
+    return 0
+
+
+def _add_synthesis_options(p: argparse.ArgumentParser) -> None:
+    from .synthesis import MODES
+
+    p.add_argument("--mode", choices=MODES, default="auto",
+                   help="how the high bands are made (default: auto)")
+    p.add_argument("--auto-threshold", type=float, default=0.6,
+                   help="auto: enhance where the largest weight is at least this (default 0.6)")
+    p.add_argument("--warp-step", type=int, default=3,
+                   help="evaluate the target warp every N pixels (1 = exact; default 3)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="facedetail",
@@ -374,6 +563,40 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs")
     i.add_argument("-q", "--quiet", action="store_true")
     i.set_defaults(func=cmd_inspect)
+
+    s = sub.add_parser("synthesize", help="synthesize the actor's face for control points")
+    s.add_argument("model", metavar="MODEL")
+    s.add_argument("-o", "--output", required=True, help="image to write (.png)")
+    s.add_argument("--points", metavar="FILE", help="target points (.csv, .json or .npz)")
+    s.add_argument("--from", dest="source", metavar="VIDEO",
+                   help="take the target points from a tracked frame of this video")
+    s.add_argument("--frame", type=int, help="frame (of --from, or row frame of --points)")
+    s.add_argument("--compare", action="store_true",
+                   help="with --from: put the real frame (pose removed) on the left")
+    _add_synthesis_options(s)
+    s.add_argument("-q", "--quiet", action="store_true")
+    s.set_defaults(func=cmd_synthesize)
+
+    a = sub.add_parser("animate", help="animate the actor from a driving performance")
+    a.add_argument("model", metavar="MODEL")
+    a.add_argument("--drive", required=True,
+                   help="driving video (tracked on the fly), track (.npz) or markers")
+    a.add_argument("-o", "--output", required=True, help="video to write (.mp4)")
+    a.add_argument("--lambda", dest="lam", type=float, default=1.0,
+                   help="temporal smoothness of the weights, eq 13 (0 = none; default 1)")
+    a.add_argument("--hold", type=int, default=4,
+                   help="frames a high-band choice is held at least (default 4)")
+    a.add_argument("--fade", type=int, default=4,
+                   help="frames over which a changed choice is cross-faded (default 4)")
+    a.add_argument("--retarget", choices=("auto", "yes", "no"), default="auto",
+                   help="apply the driver's motion to the actor's neutral (auto: unless the "
+                        "driver is the model's own clip or a marker file)")
+    a.add_argument("--driver-neutral", type=int, default=0, metavar="N",
+                   help="the driver's neutral frame, for retargeting (default 0)")
+    a.add_argument("--frames-dir", metavar="DIR", help="also write every frame as PNG")
+    _add_synthesis_options(a)
+    a.add_argument("-q", "--quiet", action="store_true")
+    a.set_defaults(func=cmd_animate)
     return p
 
 

@@ -217,15 +217,21 @@ def _band_grid(
 
 
 @numba.njit(parallel=True, cache=True)
-def _gather_kernel(
-    stack, index, weight, tile_row, tile_col, first, second, fade, skip, out
-):  # pragma: no cover - compiled
+def _gather_bands_kernel(stacks, groups, index, weight, tile_row, tile_col, first, second,
+                         fade, skip, out):  # pragma: no cover - compiled
+    """Selected high bands of one resolution: Σ_j mask_j · band[first], cross-faded.
+
+    For every pixel, the regions covering it (``index``, ``weight``) each give
+    the value of the prototype their selection names for the pixel's tile.
+    """
+    n_bands = stacks.shape[0]
     k_max, h, w = index.shape
     for y in numba.prange(h):
         ty = tile_row[y]
         for x in range(w):
             tx = tile_col[x]
-            acc = 0.0
+            for b in range(n_bands):
+                out[b, y, x] = 0.0
             for j in range(k_max):
                 wgt = weight[j, y, x]
                 if wgt == 0.0:
@@ -233,12 +239,13 @@ def _gather_kernel(
                 r = index[j, y, x]
                 if skip[r]:
                     continue
-                v = stack[first[r, ty, tx], y, x]
-                a = fade[r, ty, tx]
-                if a > 0.0:
-                    v = (1.0 - a) * v + a * stack[second[r, ty, tx], y, x]
-                acc += wgt * v
-            out[y, x] = acc
+                for b in range(n_bands):
+                    q = groups[b]
+                    v = stacks[b, first[q, r, ty, tx], y, x]
+                    a = fade[q, r, ty, tx]
+                    if a > 0.0:
+                        v = (1.0 - a) * v + a * stacks[b, second[q, r, ty, tx], y, x]
+                    out[b, y, x] += wgt * v
 
 
 @numba.njit(parallel=True, cache=True)
@@ -384,6 +391,17 @@ class Synthesizer:
                 for c in (1, 2)
             ]
         ).astype(np.float32)
+        # High bands grouped by resolution, for one gather pass per resolution.
+        self.bands_by_shape: dict[tuple[int, int], np.ndarray] = {}
+        for f, shape in enumerate(self.pyramid.band_shapes[:-1]):
+            self.bands_by_shape.setdefault(shape, [])
+            self.bands_by_shape[shape].append(f)
+        self.bands_by_shape = {k: np.array(v) for k, v in self.bands_by_shape.items()}
+        self.stacks_by_shape = {k: np.ascontiguousarray(np.stack([self.stacks[f] for f in v]))
+                                for k, v in self.bands_by_shape.items()}
+        for shape, members in self.bands_by_shape.items():  # views: no second copy
+            for k, f in enumerate(members):
+                self.stacks[f] = self.stacks_by_shape[shape][k]
         self.tile_masks = region_tile_masks(model.regions, feather)
         grid = model.config.grid
         shapes = {*self.pyramid.band_shapes, self.chroma.shape[2:]}
@@ -602,41 +620,27 @@ class Synthesizer:
         static = enhance & uniform & (selection.fade.max(axis=(0, 2, 3)) == 0)
         skip = static if precollapse else np.zeros_like(static)
         blend = np.array([m == "blend" for m in selection.modes])
-        bands: list[np.ndarray | None] = []
-        for f, shape in enumerate(pyr.band_shapes):
-            grid = self.grids[shape]
-            if f < pyr.n_bands - 1 and skip.all():
-                bands.append(None)  # every region's high bands come pre-collapsed
-                continue
-            out = np.empty(shape, np.float32)
-            if f == pyr.n_bands - 1:
-                _blend_kernel(
-                    self.stacks[f],
-                    grid.index,
-                    grid.weight,
-                    w,
-                    np.zeros(self.n_regions, np.bool_),
-                    out,
-                )
-            else:
-                q = selection.group_of_band[f]
-                _gather_kernel(
-                    self.stacks[f],
-                    grid.index,
-                    grid.weight,
-                    grid.tile_row,
-                    grid.tile_col,
-                    selection.first[q],
-                    selection.second[q],
-                    selection.fade[q],
-                    skip | blend,
-                    out,
-                )
+        bands: list[np.ndarray | None] = [None] * pyr.n_bands
+        lowest = pyr.band_shapes[-1]
+        low = np.empty(lowest, np.float32)
+        _blend_kernel(self.stacks[-1], self.grids[lowest].index, self.grids[lowest].weight, w,
+                      np.zeros(self.n_regions, np.bool_), low)
+        bands[-1] = low
+        if not skip.all():
+            for shape, members in self.bands_by_shape.items():
+                grid = self.grids[shape]
+                out = np.empty((len(members), *shape), np.float32)
+                _gather_bands_kernel(self.stacks_by_shape[shape],
+                                     selection.group_of_band[members], grid.index, grid.weight,
+                                     grid.tile_row, grid.tile_col, selection.first,
+                                     selection.second, selection.fade, skip | blend, out)
                 if blend.any():
                     extra = np.empty(shape, np.float32)
-                    _blend_kernel(self.stacks[f], grid.index, grid.weight, w, ~blend, extra)
-                    out += extra
-            bands.append(out)
+                    for k, f in enumerate(members):
+                        _blend_kernel(self.stacks[f], grid.index, grid.weight, w, ~blend, extra)
+                        out[k] += extra
+                for k, f in enumerate(members):
+                    bands[f] = out[k]
         y = pyr.collapse(bands)
         if skip.any():
             for r in np.flatnonzero(skip):
