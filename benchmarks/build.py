@@ -39,8 +39,12 @@ def bench_clip(clip: Path, out_dir: Path) -> dict:
 
     model_path = out_dir / f"{clip.stem}.fdm"
     t0 = time.perf_counter()
-    run = subprocess.run([sys.executable, "-c", _CHILD, "build", str(clip), "-o",
-                          str(model_path), "-q"], check=True, capture_output=True, text=True)
+    run = subprocess.run(
+        [sys.executable, "-c", _CHILD, "build", str(clip), "-o", str(model_path), "-q"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     wall = time.perf_counter() - t0
     peak_kb = int(run.stderr.strip().splitlines()[-1])
     model = load_model(model_path)
@@ -61,16 +65,16 @@ def bench_clip(clip: Path, out_dir: Path) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--clips", default=",".join(CLIPS))
-    p.add_argument("--data", default=os.environ.get("FACEDETAIL_DATA",
-                                                    str(REPO.parent / "shared" / "data")))
+    p.add_argument(
+        "--data", default=os.environ.get("FACEDETAIL_DATA", str(REPO.parent / "shared" / "data"))
+    )
     args = p.parse_args()
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.clips.split(","):
             results[name] = bench_clip(Path(args.data) / "clips" / f"{name}.mp4", Path(tmp))
             print(f"{name}: {results[name]['wall_s']} s", file=sys.stderr)
-    print(json.dumps({"benchmark": "build", "cpus": os.cpu_count(), "clips": results},
-                     indent=2))
+    print(json.dumps({"benchmark": "build", "cpus": os.cpu_count(), "clips": results}, indent=2))
 
 
 if __name__ == "__main__":

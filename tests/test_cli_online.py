@@ -5,10 +5,10 @@ import json
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from test_cli import assert_one_line_error, run
 
 from facedetail import save_model
 from facedetail.io import write_video
-from test_cli import assert_one_line_error, run
 
 
 @pytest.fixture(scope="module")
@@ -23,11 +23,22 @@ def _points_file(path, points):
     return path
 
 
-def test_synthesize_from_a_video_frame_with_comparison(model_file, short_clip, tmp_path,
-                                                       capsys):
+def test_synthesize_from_a_video_frame_with_comparison(model_file, short_clip, tmp_path, capsys):
     out = tmp_path / "s.png"
-    code, text, _ = run(capsys, "synthesize", model_file, "--from", short_clip, "--frame", 9,
-                        "--compare", "-o", out, "--mode", "stats")
+    code, text, _ = run(
+        capsys,
+        "synthesize",
+        model_file,
+        "--from",
+        short_clip,
+        "--frame",
+        9,
+        "--compare",
+        "-o",
+        out,
+        "--mode",
+        "stats",
+    )
     assert code == 0 and "left: the real frame, right: synthesized" in text
     img = iio.imread(out)
     assert img.shape == (480, 960, 3)
@@ -37,8 +48,9 @@ def test_synthesize_from_a_video_frame_with_comparison(model_file, short_clip, t
 def test_synthesize_from_points(model_file, short_track, tmp_path, capsys, mode):
     points, _ = short_track
     pts = _points_file(tmp_path / "p.json", points[20:21])
-    code, text, _ = run(capsys, "synthesize", model_file, "--points", pts, "-o",
-                        tmp_path / "s.png", "--mode", mode)
+    code, text, _ = run(
+        capsys, "synthesize", model_file, "--points", pts, "-o", tmp_path / "s.png", "--mode", mode
+    )
     assert code == 0, text
     assert iio.imread(tmp_path / "s.png").shape == (480, 480, 3)
 
@@ -46,20 +58,20 @@ def test_synthesize_from_points(model_file, short_track, tmp_path, capsys, mode)
 def test_synthesize_bad_points(model_file, short_track, tmp_path, capsys):
     points, _ = short_track
     short = _points_file(tmp_path / "short.json", points[:1, :41])
-    code, _, err = run(capsys, "synthesize", model_file, "--points", short, "-o",
-                       tmp_path / "s.png")
+    code, _, err = run(
+        capsys, "synthesize", model_file, "--points", short, "-o", tmp_path / "s.png"
+    )
     assert_one_line_error(code, err, "has 41 control points per frame, the model 68")
     bad = points[:1].copy()
     bad[0, 3, 0] = np.nan
     nan = tmp_path / "nan.json"
-    nan.write_text(json.dumps({"points": [[[None if np.isnan(v) else v for v in p]
-                                           for p in bad[0]]]}))
-    code, _, err = run(capsys, "synthesize", model_file, "--points", nan, "-o",
-                       tmp_path / "s.png")
+    nan.write_text(
+        json.dumps({"points": [[[None if np.isnan(v) else v for v in p] for p in bad[0]]]})
+    )
+    code, _, err = run(capsys, "synthesize", model_file, "--points", nan, "-o", tmp_path / "s.png")
     assert_one_line_error(code, err, "point 3 of frame 0 is not a number")
     many = _points_file(tmp_path / "many.json", points[:3])
-    code, _, err = run(capsys, "synthesize", model_file, "--points", many, "-o",
-                       tmp_path / "s.png")
+    code, _, err = run(capsys, "synthesize", model_file, "--points", many, "-o", tmp_path / "s.png")
     assert_one_line_error(code, err, "holds 3 frames: choose one with --frame")
     assert not (tmp_path / "s.png").exists()
 
@@ -69,8 +81,9 @@ def test_far_points_clamp_with_a_warning(model_file, short_track, tmp_path, caps
     far = points[10:11].copy()
     far[0, 48:68, 1] += 90
     pts = _points_file(tmp_path / "far.json", far)
-    code, _, err = run(capsys, "synthesize", model_file, "--points", pts, "-o",
-                       tmp_path / "far.png")
+    code, _, err = run(
+        capsys, "synthesize", model_file, "--points", pts, "-o", tmp_path / "far.png"
+    )
     assert code == 0
     assert "warning: target points lie outside what the prototypes span" in err
     assert (tmp_path / "far.png").is_file()
@@ -87,12 +100,21 @@ def test_model_file_errors(model_file, short_track, tmp_path, capsys):
     assert_one_line_error(code, err, "not a readable facedetail model")
 
 
-def test_animate_self_and_retargeted(model_file, short_clip, man_mouth_frames, tmp_path,
-                                     capsys):
+def test_animate_self_and_retargeted(model_file, short_clip, man_mouth_frames, tmp_path, capsys):
     out = tmp_path / "a.mp4"
     frames_dir = tmp_path / "frames"
-    code, text, _ = run(capsys, "animate", model_file, "--drive", short_clip, "-o", out,
-                        "--frames-dir", frames_dir, "-q")
+    code, text, _ = run(
+        capsys,
+        "animate",
+        model_file,
+        "--drive",
+        short_clip,
+        "-o",
+        out,
+        "--frames-dir",
+        frames_dir,
+        "-q",
+    )
     assert code == 0 and "54 frames" in text and "retargeted: no" in text
     video = list(iio.imiter(out, plugin="pyav"))
     assert len(video) == 54 and video[0].shape == (480, 480, 3)
@@ -102,8 +124,20 @@ def test_animate_self_and_retargeted(model_file, short_clip, man_mouth_frames, t
     gaps[[5, 6, 7]] = 128
     clip = tmp_path / "gaps.mp4"
     write_video(clip, gaps, 10)
-    code, text, err = run(capsys, "animate", model_file, "--drive", clip, "-o",
-                          tmp_path / "g.mp4", "--retarget", "yes", "--mode", "enhance", "-q")
+    code, text, err = run(
+        capsys,
+        "animate",
+        model_file,
+        "--drive",
+        clip,
+        "-o",
+        tmp_path / "g.mp4",
+        "--retarget",
+        "yes",
+        "--mode",
+        "enhance",
+        "-q",
+    )
     assert code == 0
     assert "no face in 3 of 16 frames (frame 5, frame 6, frame 7): interpolated" in err
     assert "retargeted: yes" in text
@@ -113,8 +147,9 @@ def test_animate_self_and_retargeted(model_file, short_clip, man_mouth_frames, t
 def test_animate_bad_parameters(model_file, short_track, tmp_path, capsys):
     points, _ = short_track
     pts = _points_file(tmp_path / "p.json", points[:5])
-    code, _, err = run(capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.mp4",
-                       "--lambda", "-1")
+    code, _, err = run(
+        capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.mp4", "--lambda", "-1"
+    )
     assert_one_line_error(code, err, "--lambda must not be negative")
     code, _, err = run(capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.gif")
     assert_one_line_error(code, err, "must end in .mp4")

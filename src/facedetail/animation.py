@@ -58,8 +58,11 @@ def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
         raise ValueError(f"lambda must not be negative, got {lam}")
     t, n = b.shape[0], a.shape[1]
     m = a.shape[0]
+    centre = a.mean(axis=1)  # see simplex_least_squares: a shift that the simplex ignores
+    a = a - centre[:, None]
+    b = b - centre
     ata = a.T @ a / m
-    ridge = 1e-9 * max(np.trace(ata) / n, 1e-12)
+    ridge = 1e-9 * max(np.trace(ata) / n, lam, 1e-12)  # strictly convex even without data
     data = sp.kron(sp.eye(t), sp.csc_matrix(ata + ridge * np.eye(n)))
     if t > 1 and lam > 0:
         diff = sp.diags([-np.ones(t - 1), np.ones(t - 1)], [0, 1], shape=(t - 1, t))
@@ -191,10 +194,6 @@ def retarget(
     return actor_neutral + motion @ to_actor.T
 
 
-def _mode_of(mode: str) -> str:
-    return "enhance" if mode == "nearest" else mode
-
-
 def animate(
     synth: Synthesizer,
     points: np.ndarray,
@@ -227,7 +226,9 @@ def animate(
     targets = np.stack([synth.canvas_points(p) for p in points])
     whole = mode in ("blend", "nearest")
     weights = temporal_weights(synth, targets, lam, whole_face=whole, progress=progress)
-    selections = [synth.select(w, _mode_of(mode)) for w in weights]
+    selections = [
+        synth.select(synth.mode_weights(w, mode), synth.selection_mode(mode)) for w in weights
+    ]
     first, second, alpha = hold_choices(np.stack([s.first for s in selections]), hold, fade)
     loop = range(len(points)) if progress is None else progress(range(len(points)), "frames")
     for t in loop:

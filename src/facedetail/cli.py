@@ -20,6 +20,8 @@ import numpy as np
 from . import __version__
 from ._errors import InputError
 
+EVAL_MODE_NAMES = ("enhance", "stats", "auto", "blend", "regional_blend", "nearest", "warp_only")
+
 __all__ = ["main"]
 
 
@@ -166,35 +168,24 @@ def _build_config(args: argparse.Namespace):
     )
 
 
-def cmd_build(args: argparse.Namespace) -> int:
+def _model_from(args: argparse.Namespace, source, track, config):
+    """Choose the prototypes (neutral first) and build the model: build's steps 2-7."""
     from .actor import build_actor_model
-    from .io import open_source
     from .landmarks import scheme_for
-    from .model_file import save_model
     from .prototypes import select_prototypes
 
-    out = Path(args.output)
-    config = _build_config(args)
-    config.validate()
-    if not args.frames and args.prototypes < 3:
-        raise InputError(f"need at least 3 prototypes, got --prototypes {args.prototypes}")
-    t0 = time.perf_counter()
-    source = open_source(args.input)
-    track = _track_source(args, source)
-    t_track = time.perf_counter() - t0
-    _report_missing(source, track.found, "skipped")
     try:
         scheme = scheme_for(track.n_points, track.stable)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     found = track.found
-    if args.neutral is not None:
+    if getattr(args, "neutral", None) is not None:
         neutral = _resolve_frame(source, args.neutral)
         if not found[neutral]:
             raise InputError(f"the neutral frame {source.names[neutral]} has no face")
     else:
         neutral = int(np.flatnonzero(found)[0])
-    if args.frames:
+    if getattr(args, "frames", None):
         chosen = [_resolve_frame(source, f) for f in _frame_list(args.frames)]
         if args.neutral is not None:
             chosen = [neutral, *[c for c in chosen if c != neutral]]
@@ -214,7 +205,7 @@ def cmd_build(args: argparse.Namespace) -> int:
             f"{int(found.sum())} frames with a face: need at least 3"
         )
     frames = source.read(chosen)
-    model = build_actor_model(
+    return build_actor_model(
         frames,
         track.points[chosen],
         scheme,
@@ -224,6 +215,23 @@ def cmd_build(args: argparse.Namespace) -> int:
         source=str(source.path),
         progress=_progress(args.quiet),
     )
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    from .io import open_source
+    from .model_file import save_model
+
+    out = Path(args.output)
+    config = _build_config(args)
+    config.validate()
+    if not args.frames and args.prototypes < 3:
+        raise InputError(f"need at least 3 prototypes, got --prototypes {args.prototypes}")
+    t0 = time.perf_counter()
+    source = open_source(args.input)
+    track = _track_source(args, source)
+    t_track = time.perf_counter() - t0
+    _report_missing(source, track.found, "skipped")
+    model = _model_from(args, source, track, config)
     model.timings = {"track": t_track, **model.timings}
     t1 = time.perf_counter()
     save_model(model, out)
@@ -232,7 +240,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     stages = ", ".join(f"{k} {v:.1f}" for k, v in model.timings.items())
     print(
         f"{out}: {model.n_prototypes} prototypes, {model.n_regions} regions, "
-        f"{scheme.n_points} control points, canvas {model.box[2]}x{model.box[3]}; "
+        f"{model.scheme.n_points} control points, canvas {model.box[2]}x{model.box[3]}; "
         f"built in {total:.1f} s ({stages})"
     )
     return 0
@@ -310,8 +318,9 @@ def _target_points(args: argparse.Namespace, model):
         rows = np.flatnonzero(track.found)
         if args.frame is None:
             if len(rows) != 1:
-                raise InputError(f"{args.points} holds {len(rows)} frames: choose one with "
-                                 "--frame N")
+                raise InputError(
+                    f"{args.points} holds {len(rows)} frames: choose one with --frame N"
+                )
             row = rows[0]
         else:
             hits = np.flatnonzero((np.asarray(track.frames) == args.frame) & track.found)
@@ -322,8 +331,7 @@ def _target_points(args: argparse.Namespace, model):
     source = open_source(args.source)
     index = 0 if args.frame is None else args.frame
     if not 0 <= index < len(source):
-        raise InputError(f"frame {index} is out of range: {source.path} has {len(source)} "
-                         "frames")
+        raise InputError(f"frame {index} is out of range: {source.path} has {len(source)} frames")
     frame = source.read([index])[0]
     points = LandmarkTracker()(frame)
     if points is None:
@@ -333,8 +341,10 @@ def _target_points(args: argparse.Namespace, model):
 
 def _check_against_model(points: np.ndarray, model, what: str) -> None:
     if points.shape[-2] != model.scheme.n_points:
-        raise InputError(f"{what} has {points.shape[-2]} control points per frame, the model "
-                         f"{model.scheme.n_points}")
+        raise InputError(
+            f"{what} has {points.shape[-2]} control points per frame, the model "
+            f"{model.scheme.n_points}"
+        )
 
 
 def _pose_normalized(model, frame: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -346,8 +356,9 @@ def _pose_normalized(model, frame: np.ndarray, points: np.ndarray) -> np.ndarray
     stable = list(model.scheme.stable)
     sim = fit_similarity(points[stable], model.points[0][stable])
     h, w = frame.shape[:2]
-    return cv2.warpAffine(frame, sim, (w, h), flags=cv2.INTER_CUBIC,
-                          borderMode=cv2.BORDER_REPLICATE)
+    return cv2.warpAffine(
+        frame, sim, (w, h), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE
+    )
 
 
 def _synthesizer(args: argparse.Namespace, model):
@@ -391,11 +402,16 @@ def cmd_synthesize(args: argparse.Namespace) -> int:
     with atomic_path(out) as tmp:
         iio.imwrite(tmp, image, extension=out.suffix)
     modes = {m: sel.modes.count(m) for m in dict.fromkeys(sel.modes)}
-    print(f"{out}: mode {args.mode} ({', '.join(f'{v} {k}' for k, v in modes.items())} "
-          f"regions), largest weight per region {np.median(sel.weights.max(1)):.2f} "
-          f"(median), points missed by {sel.residual.mean():.2f} px RMS; {dt * 1e3:.0f} ms"
-          + ("; left: the real frame, right: synthesized" if args.compare and real is not None
-             else ""))
+    print(
+        f"{out}: mode {args.mode} ({', '.join(f'{v} {k}' for k, v in modes.items())} "
+        f"regions), largest weight per region {np.median(sel.weights.max(1)):.2f} "
+        f"(median), points missed by {sel.residual.mean():.2f} px RMS; {dt * 1e3:.0f} ms"
+        + (
+            "; left: the real frame, right: synthesized"
+            if args.compare and real is not None
+            else ""
+        )
+    )
     return 0
 
 
@@ -413,8 +429,9 @@ def _drive_points(args: argparse.Namespace, model):
         own = own or drive.suffix.lower() != ".npz"  # a marker file is the actor's own motion
     else:
         source = open_source(drive)
-        points, found = track_frames(_progress(args.quiet)(source.iter_frames(), "track",
-                                                           len(source)))
+        points, found = track_frames(
+            _progress(args.quiet)(source.iter_frames(), "track", len(source))
+        )
         fps, names = source.fps, source.names
         own = _same_file(str(source.path), model.source)
     _check_against_model(points, model, str(drive))
@@ -456,8 +473,9 @@ def cmd_animate(args: argparse.Namespace) -> int:
     synth = _synthesizer(args, model)
     frames_dir = Path(args.frames_dir) if args.frames_dir else None
     t0 = time.perf_counter()
-    frames = animate(synth, points, args.mode, args.lam, args.hold, args.fade,
-                     progress=_progress(args.quiet))
+    frames = animate(
+        synth, points, args.mode, args.lam, args.hold, args.fade, progress=_progress(args.quiet)
+    )
 
     def frames_out():
         import imageio.v3 as iio
@@ -470,40 +488,243 @@ def cmd_animate(args: argparse.Namespace) -> int:
 
     count = write_video(out, frames_out(), fps or 30.0)
     dt = time.perf_counter() - t0
-    print(f"{out}: {count} frames at {fps:g} fps, mode {args.mode}, lambda {args.lam:g}, "
-          f"retargeted: {'yes' if do_retarget else 'no'}; {dt:.1f} s "
-          f"({1e3 * dt / count:.0f} ms per frame, weights and encoding included)")
+    print(
+        f"{out}: {count} frames at {fps:g} fps, mode {args.mode}, lambda {args.lam:g}, "
+        f"retargeted: {'yes' if do_retarget else 'no'}; {dt:.1f} s "
+        f"({1e3 * dt / count:.0f} ms per frame, weights and encoding included)"
+    )
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import warnings
+
+    from .evaluation import EVAL_MODES, Evaluator, held_out_frames, summarize, worst_index
+    from .io import open_source
+    from .report import side_by_side, write_report
+    from .synthesis import ClampWarning
+
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    unknown = [m for m in modes if m not in EVAL_MODES]
+    if unknown or not modes:
+        raise InputError(
+            f"unknown mode(s) {', '.join(unknown) or '(none)'}: choose from {', '.join(EVAL_MODES)}"
+        )
+    if args.prototypes < 3:
+        raise InputError(f"need at least 3 prototypes, got --prototypes {args.prototypes}")
+    if args.lam < 0:
+        raise InputError(f"--lambda must not be negative, got {args.lam}")
+    config = _build_config(args)
+    config.validate()
+    t0 = time.perf_counter()
+    source = open_source(args.input)
+    track = _track_source(args, source)
+    _report_missing(source, track.found, "not evaluated")
+    model = _model_from(args, source, track, config)
+    frames_idx = held_out_frames(
+        len(source), model.prototype_frames, track.found, args.min_gap, args.max_frames
+    )
+    if not frames_idx:
+        raise InputError(
+            f"no frame is {args.min_gap} frames away from every prototype: "
+            "use fewer --prototypes or a smaller --min-gap"
+        )
+    _warnings_to_notices()
+    warnings.simplefilter("ignore", ClampWarning)  # held-out frames are the actor's own
+    synth = _synthesizer(args, model)
+    ev = Evaluator(model, synth)
+    real = source.read(frames_idx)
+    points = track.points[frames_idx]
+    posed = [ev.pose_normalized(f, p) for f, p in zip(real, points, strict=True)]
+    per_frame: dict[str, dict[str, list[float]]] = {m: {} for m in modes}
+    wrap = _progress(args.quiet)
+    for k in wrap(range(len(frames_idx)), "evaluate"):
+        for mode in modes:
+            values = ev.compare(ev.synthesize(mode, real[k], points[k]), posed[k], points[k])
+            for metric, v in values.items():
+                per_frame[mode].setdefault(metric, []).append(v)
+    summary = {
+        m: {metric: summarize(v, metric) for metric, v in per_frame[m].items()} for m in modes
+    }
+    sweep = _auto_sweep(synth, ev, points, posed, args) if "auto" in modes else {}
+    if not args.no_flicker:
+        all_idx = [i for i in range(len(source)) if track.found[i]]
+        clip = source.read(all_idx)
+        clip_points = track.points[all_idx]
+        clip_posed = [ev.pose_normalized(f, p) for f, p in zip(clip, clip_points, strict=True)]
+        for mode in wrap(modes, "flicker"):
+            frames = ev.animation(mode, clip, clip_points, args.lam, args.hold, args.fade)
+            value = ev.flicker(frames, clip_posed)
+            summary[mode]["flicker"] = {"mean": value, "median": value, "worst": value}
+    # Side-by-sides of the median and the worst frame by SSIM (of auto, or the first mode).
+    rank = np.array(per_frame["auto" if "auto" in modes else modes[0]]["ssim"])
+    picks = {"median": int(np.argsort(rank)[len(rank) // 2]), "worst": worst_index(rank, "ssim")}
+    shown = [m for m in ("blend", "regional_blend", "enhance", "stats") if m in modes]
+    x0, y0, bw, bh = model.box
+    pictures = {}
+    for label, k in picks.items():
+        imgs = {f"real, frame {frames_idx[k]}": posed[k][y0 : y0 + bh, x0 : x0 + bw]}
+        for mode in shown:
+            imgs[mode] = ev.synthesize(mode, real[k], points[k])[y0 : y0 + bh, x0 : x0 + bw]
+        pictures[f"side_by_side_{label}.png"] = side_by_side(imgs, _zooms(model, points[k]))
+    report = {
+        "clip": source.path.name if source.kind == "video" else str(source.path),
+        "frames_evaluated": len(frames_idx),
+        "frames": frames_idx,
+        "sampled": args.max_frames is not None and len(frames_idx) == args.max_frames,
+        "min_gap": args.min_gap,
+        "prototypes": model.n_prototypes,
+        "prototype_frames": model.prototype_frames,
+        "regions": model.n_regions,
+        "geometry": "both in the neutral frame's head position; luminance inside the face "
+        "mask of the frame's own geometry",
+        "settings": {
+            "auto_threshold": args.auto_threshold,
+            "warp_step": args.warp_step,
+            "lambda": args.lam,
+            "hold": args.hold,
+            "fade": args.fade,
+            "stats_group": synth.stats_group,
+        },
+        "modes": summary,
+        "auto_threshold_sweep": sweep,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    written = write_report(args.output, report, per_frame, pictures)
+    cols = ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error", "flicker")
+    print(
+        f"{len(frames_idx)} held-out frames of {report['clip']}, {model.n_prototypes} "
+        f"prototypes, {model.n_regions} regions, {report['seconds']} s; means:"
+    )
+    print(f"{'mode':<15}" + "".join(f"{c:>12}" for c in cols))
+    for mode in modes:
+        row = summary[mode]
+        print(
+            f"{mode:<15}"
+            + "".join(f"{row[c]['mean']:>12.3f}" if c in row else f"{'':>12}" for c in cols)
+        )
+    for path in written:
+        print(path)
+    return 0
+
+
+def _auto_sweep(synth, ev, points, posed, args) -> dict:
+    """auto at three thresholds: the share of enhance regions and the main metrics."""
+    sweep = {}
+    for threshold in (0.4, 0.6, 0.8):
+        synth.auto_threshold = threshold
+        acc, enhanced = [], []
+        for k in range(len(points)):
+            image, sel = synth.synthesize(points[k], "auto")
+            acc.append(ev.compare(image, posed[k], points[k]))
+            enhanced.append(sel.modes.count("enhance") / len(sel.modes))
+        sweep[f"{threshold:g}"] = {
+            "enhance_fraction": float(np.mean(enhanced)),
+            **{m: float(np.mean([a[m] for a in acc])) for m in ("ssim", "detail", "detail_corr")},
+        }
+    synth.auto_threshold = args.auto_threshold
+    return sweep
+
+
+def _zooms(model, points: np.ndarray) -> list[tuple[slice, slice]]:
+    """Crops (canvas coordinates) around the mouth and the brows and eyes, for close-ups."""
+    from .alignment import apply_affine, fit_similarity
+
+    stable = list(model.scheme.stable)
+    sim = fit_similarity(points[stable], model.points[0][stable])
+    pts = apply_affine(sim, points) - np.array(model.box[:2])
+    h, w = model.canvas_shape
+    groups = [pts[48:68], pts[17:48]] if model.scheme.name == "dlib68" else [pts]
+    out = []
+    for g in groups:
+        lo, hi = g.min(axis=0), g.max(axis=0)
+        pad = (hi - lo) * 0.25 + 4
+        x0, y0 = np.maximum(np.floor(lo - pad), 0).astype(int)
+        x1, y1 = np.minimum(np.ceil(hi + pad), [w, h]).astype(int)
+        out.append((slice(y0, y1), slice(x0, x1)))
+    return out
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The whole job on the synthetic actor: no data needed."""
+    from .io import atomic_path, write_video
+    from .synthetic import synthetic_clip
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    print(
+        f"facedetail demo: a synthetic actor ({args.frames} frames, {args.size} px), "
+        "then build, inspect, evaluate and animate with the real commands",
+        flush=True,
+    )
+    frames, points, _ = synthetic_clip(args.frames, args.size, seed=0)
+    clip = out / "actor.mp4"
+    write_video(clip, frames, 30.0)
+    track = out / "actor_points.json"
+    with atomic_path(track) as tmp:
+        tmp.write_text(json.dumps({"fps": 30, "points": np.round(points, 3).tolist()}))
+    _, drive_points, _ = synthetic_clip(args.frames // 2, args.size, seed=7)
+    drive = out / "drive_points.json"
+    with atomic_path(drive) as tmp:
+        tmp.write_text(json.dumps({"fps": 30, "points": np.round(drive_points, 3).tolist()}))
+    quiet = ["-q"] if args.quiet else []
+    model = out / "actor.fdm"
+    steps = [
+        ["build", clip, "-o", model, "--points", track, "--prototypes", "12", *quiet],
+        ["inspect", model, "-o", out / "inspect", *quiet],
+        [
+            "evaluate",
+            clip,
+            "--points",
+            track,
+            "--prototypes",
+            "12",
+            "--max-frames",
+            "16",
+            "-o",
+            out / "evaluation",
+            *quiet,
+        ],
+        ["animate", model, "--drive", drive, "-o", out / "animation.mp4", *quiet],
+    ]
+    for step in steps:
+        print(f"\n$ facedetail {' '.join(str(a) for a in step)}", flush=True)
+        code = main([str(a) for a in step])
+        if code:
+            return code
+    print(
+        f"\nfacedetail demo: done in {time.perf_counter() - t0:.0f} s. Look at:\n"
+        f"  {out / 'inspect'}/regions.png, prototypes.png, pyramid.png  (the actor model)\n"
+        f"  {out / 'evaluation'}/report.md, side_by_side_median.png  (against the truth)\n"
+        f"  {out / 'animation.mp4'}  (driven by a second synthetic performance)\n"
+        "The synthetic actor checks the machinery; the real clips are the measure."
+    )
     return 0
 
 
 def _add_synthesis_options(p: argparse.ArgumentParser) -> None:
     from .synthesis import MODES
 
-    p.add_argument("--mode", choices=MODES, default="auto",
-                   help="how the high bands are made (default: auto)")
-    p.add_argument("--auto-threshold", type=float, default=0.6,
-                   help="auto: enhance where the largest weight is at least this (default 0.6)")
-    p.add_argument("--warp-step", type=int, default=3,
-                   help="evaluate the target warp every N pixels (1 = exact; default 3)")
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="facedetail",
-        description="Detail-preserving facial expression synthesis from prototype frames.",
+    p.add_argument(
+        "--mode", choices=MODES, default="auto", help="how the high bands are made (default: auto)"
     )
-    p.add_argument("--version", action="version", version=f"facedetail {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p.add_argument(
+        "--auto-threshold",
+        type=float,
+        default=0.6,
+        help="auto: enhance where the largest weight is at least this (default 0.6)",
+    )
+    p.add_argument(
+        "--warp-step",
+        type=int,
+        default=3,
+        help="evaluate the target warp every N pixels (1 = exact; default 3)",
+    )
 
-    t = sub.add_parser("track", help="track facial landmarks in a video or image folder")
-    t.add_argument("input", metavar="VIDEO_OR_DIR")
-    t.add_argument("-o", "--output", required=True, help="track file (.npz, .csv or .json)")
-    t.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
-    t.set_defaults(func=cmd_track, points=None)
 
-    b = sub.add_parser("build", help="build an actor model from a video or image folder")
-    b.add_argument("input", metavar="VIDEO_OR_DIR")
-    b.add_argument("-o", "--output", required=True, help="model file to write (.fdm)")
+def _add_build_options(b: argparse.ArgumentParser) -> None:
+    """Options shared by build and evaluate: where the points come from, how the model is built."""
     b.add_argument(
         "--points",
         metavar="FILE",
@@ -555,6 +776,26 @@ def _parser() -> argparse.ArgumentParser:
         default=24,
         help="largest region count eq 5 may choose (default 24)",
     )
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="facedetail",
+        description="Detail-preserving facial expression synthesis from prototype frames.",
+    )
+    p.add_argument("--version", action="version", version=f"facedetail {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    t = sub.add_parser("track", help="track facial landmarks in a video or image folder")
+    t.add_argument("input", metavar="VIDEO_OR_DIR")
+    t.add_argument("-o", "--output", required=True, help="track file (.npz, .csv or .json)")
+    t.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    t.set_defaults(func=cmd_track, points=None)
+
+    b = sub.add_parser("build", help="build an actor model from a video or image folder")
+    b.add_argument("input", metavar="VIDEO_OR_DIR")
+    b.add_argument("-o", "--output", required=True, help="model file to write (.fdm)")
+    _add_build_options(b)
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     b.set_defaults(func=cmd_build)
 
@@ -568,35 +809,122 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("model", metavar="MODEL")
     s.add_argument("-o", "--output", required=True, help="image to write (.png)")
     s.add_argument("--points", metavar="FILE", help="target points (.csv, .json or .npz)")
-    s.add_argument("--from", dest="source", metavar="VIDEO",
-                   help="take the target points from a tracked frame of this video")
+    s.add_argument(
+        "--from",
+        dest="source",
+        metavar="VIDEO",
+        help="take the target points from a tracked frame of this video",
+    )
     s.add_argument("--frame", type=int, help="frame (of --from, or row frame of --points)")
-    s.add_argument("--compare", action="store_true",
-                   help="with --from: put the real frame (pose removed) on the left")
+    s.add_argument(
+        "--compare",
+        action="store_true",
+        help="with --from: put the real frame (pose removed) on the left",
+    )
     _add_synthesis_options(s)
     s.add_argument("-q", "--quiet", action="store_true")
     s.set_defaults(func=cmd_synthesize)
 
     a = sub.add_parser("animate", help="animate the actor from a driving performance")
     a.add_argument("model", metavar="MODEL")
-    a.add_argument("--drive", required=True,
-                   help="driving video (tracked on the fly), track (.npz) or markers")
+    a.add_argument(
+        "--drive", required=True, help="driving video (tracked on the fly), track (.npz) or markers"
+    )
     a.add_argument("-o", "--output", required=True, help="video to write (.mp4)")
-    a.add_argument("--lambda", dest="lam", type=float, default=1.0,
-                   help="temporal smoothness of the weights, eq 13 (0 = none; default 1)")
-    a.add_argument("--hold", type=int, default=4,
-                   help="frames a high-band choice is held at least (default 4)")
-    a.add_argument("--fade", type=int, default=4,
-                   help="frames over which a changed choice is cross-faded (default 4)")
-    a.add_argument("--retarget", choices=("auto", "yes", "no"), default="auto",
-                   help="apply the driver's motion to the actor's neutral (auto: unless the "
-                        "driver is the model's own clip or a marker file)")
-    a.add_argument("--driver-neutral", type=int, default=0, metavar="N",
-                   help="the driver's neutral frame, for retargeting (default 0)")
+    a.add_argument(
+        "--lambda",
+        dest="lam",
+        type=float,
+        default=1.0,
+        help="temporal smoothness of the weights, eq 13 (0 = none; default 1)",
+    )
+    a.add_argument(
+        "--hold", type=int, default=4, help="frames a high-band choice is held at least (default 4)"
+    )
+    a.add_argument(
+        "--fade",
+        type=int,
+        default=4,
+        help="frames over which a changed choice is cross-faded (default 4)",
+    )
+    a.add_argument(
+        "--retarget",
+        choices=("auto", "yes", "no"),
+        default="auto",
+        help="apply the driver's motion to the actor's neutral (auto: unless the "
+        "driver is the model's own clip or a marker file)",
+    )
+    a.add_argument(
+        "--driver-neutral",
+        type=int,
+        default=0,
+        metavar="N",
+        help="the driver's neutral frame, for retargeting (default 0)",
+    )
     a.add_argument("--frames-dir", metavar="DIR", help="also write every frame as PNG")
     _add_synthesis_options(a)
     a.add_argument("-q", "--quiet", action="store_true")
     a.set_defaults(func=cmd_animate)
+
+    e = sub.add_parser(
+        "evaluate", help="synthesize held-out frames of a clip and compare them with the real ones"
+    )
+    e.add_argument("input", metavar="VIDEO")
+    e.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="DIR",
+        help="folder for report.json, report.md and pictures",
+    )
+    _add_build_options(e)
+    e.add_argument(
+        "--min-gap",
+        type=int,
+        default=5,
+        help="held-out frames are at least this far from every prototype (default 5)",
+    )
+    e.add_argument(
+        "--max-frames",
+        type=int,
+        metavar="N",
+        help="evaluate an even sample of N held-out frames (default: all)",
+    )
+    e.add_argument(
+        "--modes",
+        default=",".join(EVAL_MODE_NAMES),
+        help="comma-separated modes (default: all of " + ", ".join(EVAL_MODE_NAMES) + ")",
+    )
+    e.add_argument(
+        "--no-flicker",
+        action="store_true",
+        help="skip animating the whole clip for the flicker metric",
+    )
+    e.add_argument(
+        "--lambda",
+        dest="lam",
+        type=float,
+        default=1.0,
+        help="temporal smoothness for the flicker animation (default 1)",
+    )
+    e.add_argument("--hold", type=int, default=4, help="hold for the flicker animation")
+    e.add_argument("--fade", type=int, default=4, help="fade for the flicker animation")
+    _add_synthesis_options(e)
+    e.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    e.set_defaults(func=cmd_evaluate)
+
+    d = sub.add_parser("demo", help="run the whole job on a synthetic actor (no data needed)")
+    d.add_argument(
+        "-o",
+        "--output",
+        default="facedetail-demo",
+        metavar="DIR",
+        help="folder for everything it writes (default: facedetail-demo)",
+    )
+    d.add_argument("--frames", type=int, default=120, help="frames of the synthetic clip")
+    d.add_argument("--size", type=int, default=256, help="frame size of the synthetic clip")
+    d.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    d.set_defaults(func=cmd_demo)
     return p
 
 

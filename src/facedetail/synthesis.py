@@ -44,6 +44,7 @@ pre-collapsed per region and prototype); the tests hold them equal.
 from __future__ import annotations
 
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import cv2
@@ -99,6 +100,11 @@ def simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     from qpsolvers import solve_qp
 
     n = a.shape[1]
+    # On the simplex, a constant shift of every column and of b changes nothing: centring
+    # on the mean column keeps the problem well scaled (pixel differences, not positions).
+    centre = a.mean(axis=1)
+    a = a - centre[:, None]
+    b = b - centre
     p = a.T @ a
     p += np.eye(n) * (1e-9 * max(np.trace(p) / n, 1e-12))
     q = -a.T @ b
@@ -217,8 +223,9 @@ def _band_grid(
 
 
 @numba.njit(parallel=True, cache=True)
-def _gather_bands_kernel(stacks, groups, index, weight, tile_row, tile_col, first, second,
-                         fade, skip, out):  # pragma: no cover - compiled
+def _gather_bands_kernel(
+    stacks, groups, index, weight, tile_row, tile_col, first, second, fade, skip, out
+):  # pragma: no cover - compiled
     """Selected high bands of one resolution: Σ_j mask_j · band[first], cross-faded.
 
     For every pixel, the regions covering it (``index``, ``weight``) each give
@@ -347,6 +354,9 @@ class Synthesizer:
         literally).  Bands of one tile taken from different prototypes are not the
         bands of any one image; the overcomplete pyramid then cancels their
         disagreement on collapse, which loses detail much as blending does.
+    cache_mb : float
+        Memory for pre-collapsed ``enhance`` regions (exact full-canvas
+        images of one prototype's high bands under one region's masks).
     """
 
     def __init__(
@@ -358,6 +368,7 @@ class Synthesizer:
         warp_step: int = 3,
         interpolation: str = "bicubic",
         stats_group: str = "tile",
+        cache_mb: float = 128.0,
     ) -> None:
         if stats_group not in ("level", "band", "tile"):
             raise ValueError(f"stats_group must be 'level', 'band' or 'tile', got {stats_group!r}")
@@ -397,8 +408,10 @@ class Synthesizer:
             self.bands_by_shape.setdefault(shape, [])
             self.bands_by_shape[shape].append(f)
         self.bands_by_shape = {k: np.array(v) for k, v in self.bands_by_shape.items()}
-        self.stacks_by_shape = {k: np.ascontiguousarray(np.stack([self.stacks[f] for f in v]))
-                                for k, v in self.bands_by_shape.items()}
+        self.stacks_by_shape = {
+            k: np.ascontiguousarray(np.stack([self.stacks[f] for f in v]))
+            for k, v in self.bands_by_shape.items()
+        }
         for shape, members in self.bands_by_shape.items():  # views: no second copy
             for k, f in enumerate(members):
                 self.stacks[f] = self.stacks_by_shape[shape][k]
@@ -433,7 +446,8 @@ class Synthesizer:
         self.paste_alpha = np.clip(edge / ramp, 0.0, 1.0)
         self.neutral_rgb = np.ascontiguousarray(np.clip(ycc_to_rgb(model.images[0]), 0, 1))
         self.border = border_lines(canvas)
-        self._enhance_cache: dict[tuple[int, int], tuple[tuple[slice, slice], np.ndarray]] = {}
+        self.cache_mb = cache_mb
+        self._enhance_cache: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
 
     # ----------------------------------------------------------------- geometry
     def canvas_points(self, points: np.ndarray) -> np.ndarray:
@@ -464,22 +478,35 @@ class Synthesizer:
         return apply_affine(sim, ext) - np.array(m.box[:2], dtype=np.float64)
 
     def _region_points(self, min_points: int) -> list[np.ndarray]:
+        """Control points of every region: inside it or on its boundary (eq 8, 12).
+
+        Only points that move across the prototypes (by 0.05 px or more) tell
+        prototypes apart; a region with fewer than ``min_points`` of them
+        borrows the nearest ones.
+        """
         m = self.model
-        ref = m.reference[: m.scheme.n_points]
+        n = m.scheme.n_points
+        ref = m.reference[:n]
+        spread = m.canvas_points[:, :n].std(axis=0).max(axis=1)
+        informative = spread >= 0.05
+        if informative.sum() < min_points:
+            informative[:] = True
         rows, cols = tile_edges(m.canvas_shape, m.config.grid)
         r = np.clip(np.searchsorted(rows, ref[:, 1], side="right") - 1, 0, m.config.grid - 1)
         c = np.clip(np.searchsorted(cols, ref[:, 0], side="right") - 1, 0, m.config.grid - 1)
         sets = []
         for region in range(m.n_regions):
             grown = ndimage.binary_dilation(m.regions == region)  # inside or on the boundary
-            inside = np.flatnonzero(grown[r, c])
+            inside = np.flatnonzero(grown[r, c] & informative)
             if inside.size < min_points:
                 ys, xs = np.nonzero(m.regions == region)
                 centre = np.array(
                     [(cols[xs] + cols[xs + 1]).mean() / 2, (rows[ys] + rows[ys + 1]).mean() / 2]
                 )
-                nearest = np.argsort(np.linalg.norm(ref - centre, axis=1))
-                inside = np.unique(np.concatenate([inside, nearest[:min_points]]))
+                dist = np.linalg.norm(ref - centre, axis=1)
+                dist[~informative] = np.inf
+                nearest = np.argsort(dist)[:min_points]
+                inside = np.unique(np.concatenate([inside, nearest]))
             sets.append(inside)
         return sets
 
@@ -580,24 +607,27 @@ class Synthesizer:
         return Selection(weights, modes, groups, first, first.copy(), fade)
 
     # ---------------------------------------------------------------- synthesis
-    def _enhanced(self, region: int, proto: int) -> tuple[tuple[slice, slice], np.ndarray]:
-        """High bands of one prototype under one region's masks, collapsed (cached)."""
+    def _enhanced(self, region: int, proto: int) -> np.ndarray:
+        """High bands of one prototype under one region's masks, collapsed.
+
+        Kept in a least-recently-used cache of at most ``cache_mb`` megabytes:
+        consecutive frames of an animation mostly reuse their choices.
+        """
         key = (region, proto)
-        if key not in self._enhance_cache:
-            bands = [
-                self.stacks[f][proto] * self.grids[s].dense[region]
-                for f, s in enumerate(self.pyramid.band_shapes[:-1])
-            ]
-            bands.append(np.zeros(self.pyramid.band_shapes[-1], np.float32))
-            img = self.pyramid.collapse(bands)
-            support = np.abs(img) > 1e-6 * max(float(np.abs(img).max()), 1e-12)
-            ys, xs = np.nonzero(support)
-            if ys.size == 0:
-                box = (slice(0, 0), slice(0, 0))
-            else:
-                box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
-            self._enhance_cache[key] = (box, img[box].astype(np.float32))
-        return self._enhance_cache[key]
+        cache = self._enhance_cache
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+        bands: list[np.ndarray | None] = [
+            self.stacks[f][proto] * self.grids[s].dense[region]
+            for f, s in enumerate(self.pyramid.band_shapes[:-1])
+        ]
+        bands.append(None)
+        img = self.pyramid.collapse(bands)
+        cache[key] = img
+        while len(cache) * img.nbytes > self.cache_mb * 1e6 and len(cache) > 1:
+            cache.popitem(last=False)
+        return img
 
     def canvas(self, selection: Selection, precollapse: bool = True) -> np.ndarray:
         """The synthesized face (Y, Cr, Cb) in the reference geometry: the fast path.
@@ -623,17 +653,32 @@ class Synthesizer:
         bands: list[np.ndarray | None] = [None] * pyr.n_bands
         lowest = pyr.band_shapes[-1]
         low = np.empty(lowest, np.float32)
-        _blend_kernel(self.stacks[-1], self.grids[lowest].index, self.grids[lowest].weight, w,
-                      np.zeros(self.n_regions, np.bool_), low)
+        _blend_kernel(
+            self.stacks[-1],
+            self.grids[lowest].index,
+            self.grids[lowest].weight,
+            w,
+            np.zeros(self.n_regions, np.bool_),
+            low,
+        )
         bands[-1] = low
         if not skip.all():
             for shape, members in self.bands_by_shape.items():
                 grid = self.grids[shape]
                 out = np.empty((len(members), *shape), np.float32)
-                _gather_bands_kernel(self.stacks_by_shape[shape],
-                                     selection.group_of_band[members], grid.index, grid.weight,
-                                     grid.tile_row, grid.tile_col, selection.first,
-                                     selection.second, selection.fade, skip | blend, out)
+                _gather_bands_kernel(
+                    self.stacks_by_shape[shape],
+                    selection.group_of_band[members],
+                    grid.index,
+                    grid.weight,
+                    grid.tile_row,
+                    grid.tile_col,
+                    selection.first,
+                    selection.second,
+                    selection.fade,
+                    skip | blend,
+                    out,
+                )
                 if blend.any():
                     extra = np.empty(shape, np.float32)
                     for k, f in enumerate(members):
@@ -642,10 +687,8 @@ class Synthesizer:
                 for k, f in enumerate(members):
                     bands[f] = out[k]
         y = pyr.collapse(bands)
-        if skip.any():
-            for r in np.flatnonzero(skip):
-                box, img = self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
-                y[box] += img
+        for r in np.flatnonzero(skip):
+            y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
         chroma = self._chroma(w)
         return np.dstack([y, chroma[0], chroma[1]]).astype(np.float32)
 
@@ -724,9 +767,23 @@ class Synthesizer:
         target = self.canvas_points(points)
         weights, residual = self.weights(target, whole_face=mode in _WHOLE_FACE)
         self.check_span(residual, target)
-        sel = self.select(weights, "enhance" if mode == "nearest" else mode)
+        sel = self.select(self.mode_weights(weights, mode), self.selection_mode(mode))
         sel.residual = residual
         return self.render(self.canvas(sel), target), sel
+
+    @staticmethod
+    def mode_weights(weights: np.ndarray, mode: str) -> np.ndarray:
+        """``nearest`` uses its largest-weight prototype whole (weight 1); others as solved."""
+        if mode != "nearest":
+            return weights
+        onehot = np.zeros_like(weights)
+        onehot[np.arange(len(weights)), weights.argmax(axis=1)] = 1.0
+        return onehot
+
+    @staticmethod
+    def selection_mode(mode: str) -> str:
+        """The high-band rule of a mode (``nearest`` is ``enhance`` of one-hot weights)."""
+        return "enhance" if mode == "nearest" else mode
 
 
 def synthesize_bands_reference(synth: Synthesizer, selection: Selection) -> list[np.ndarray]:

@@ -1,0 +1,81 @@
+"""Evaluation metrics and modes, on the synthetic actor where the truth is exact."""
+
+import numpy as np
+import pytest
+
+from facedetail.actor import build_actor_model
+from facedetail.evaluation import Evaluator, held_out_frames, summarize, worst_index
+from facedetail.landmarks import scheme_for
+from facedetail.prototypes import select_prototypes
+from facedetail.synthesis import Synthesizer
+from facedetail.synthetic import synthetic_clip
+
+
+@pytest.fixture(scope="module")
+def synthetic_setup():
+    frames, points, _ = synthetic_clip(60, 192, seed=0)
+    scheme = scheme_for(68)
+    idx = select_prototypes(points, scheme.stable, 10)
+    model = build_actor_model([frames[i] for i in idx], points[idx], scheme, frame_indices=idx)
+    synth = Synthesizer(model)
+    return frames, points, model, Evaluator(model, synth)
+
+
+def test_a_frame_compared_with_itself_is_perfect(synthetic_setup):
+    frames, points, _, ev = synthetic_setup
+    posed = ev.pose_normalized(frames[30], points[30])
+    m = ev.compare(posed, posed, points[30])
+    assert m["ssim"] == pytest.approx(1.0)
+    assert m["detail"] == pytest.approx(1.0) and m["detail_corr"] == pytest.approx(1.0)
+    assert m["sharpness"] == pytest.approx(1.0) and m["sigma_error"] == pytest.approx(0.0)
+    assert m["psnr"] > 100
+
+
+def test_warp_only_is_near_the_truth_and_enhance_keeps_more_detail_than_blend(synthetic_setup):
+    frames, points, model, ev = synthetic_setup
+    held = held_out_frames(len(frames), model.prototype_frames, np.ones(len(frames), bool), 3)
+    assert held and all(min(abs(h - p) for p in model.prototype_frames) >= 3 for h in held)
+    scores = {mode: [] for mode in ("warp_only", "enhance", "blend")}
+    for k in held[:6]:
+        posed = ev.pose_normalized(frames[k], points[k])
+        for mode in scores:
+            scores[mode].append(
+                ev.compare(ev.synthesize(mode, frames[k], points[k]), posed, points[k])
+            )
+    mean = {mode: {k: np.mean([s[k] for s in v]) for k in v[0]} for mode, v in scores.items()}
+    # The ceiling: above every synthesis, detail kept (the two warps are not exact inverses,
+    # which costs SSIM on this small face's one-pixel pores).
+    assert mean["warp_only"]["ssim"] > max(mean["enhance"]["ssim"], mean["blend"]["ssim"])
+    assert mean["warp_only"]["detail_corr"] > 0.8 and mean["warp_only"]["detail"] > 0.85
+    assert mean["enhance"]["detail"] > mean["blend"]["detail"]
+
+
+def test_flicker_of_the_truth_is_one(synthetic_setup):
+    frames, points, _, ev = synthetic_setup
+    posed = [ev.pose_normalized(f, p) for f, p in zip(frames[:8], points[:8], strict=True)]
+    assert ev.flicker(iter(posed), posed) == pytest.approx(1.0)
+
+
+def test_regions_separate_what_moves_independently(synthetic_setup):
+    """The mouth corners and the brows move by independent parameters."""
+    _, _, model, _ = synthetic_setup
+    from facedetail.regions import tile_edges
+
+    rows, cols = tile_edges(model.canvas_shape, model.config.grid)
+
+    def region_at(p):
+        r = np.searchsorted(rows, p[1], side="right") - 1
+        c = np.searchsorted(cols, p[0], side="right") - 1
+        return model.regions[r, c]
+
+    ref = model.reference
+    assert region_at(ref[48]) != region_at(ref[19])
+    assert region_at(ref[54]) != region_at(ref[24])
+
+
+def test_summaries_pick_the_worst_frame_per_metric():
+    assert worst_index([0.9, 0.5, 0.8], "ssim") == 1
+    assert worst_index([0.9, 1.6, 0.8], "detail") == 1
+    assert worst_index([0.1, 0.3, 0.2], "sigma_error") == 1
+    s = summarize([1.0, 2.0, 4.0], "sigma_error")
+    assert s == {"mean": pytest.approx(7 / 3), "median": 2.0, "worst": 4.0}
