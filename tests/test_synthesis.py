@@ -66,7 +66,8 @@ def test_blend_with_one_weight_vector_is_the_weighted_average(synth, small_model
     assert np.abs(canvas[..., 1:] - average[..., 1:]).mean() < 2e-3
 
 
-@pytest.mark.parametrize("mode", ["enhance", "stats", "auto", "regional_blend", "blend"])
+@pytest.mark.parametrize("mode", ["enhance", "stats", "auto", "matched", "regional_blend",
+                                  "blend"])
 def test_fast_path_equals_the_reference_path(synth, small_model, mode):
     rng = np.random.default_rng(3)
     w = rng.dirichlet(np.ones(small_model.n_prototypes) * 0.3, size=small_model.n_regions)
@@ -121,3 +122,22 @@ def test_bad_target_points(synth, small_model, short_track):
     assert any(issubclass(c.category, ClampWarning) for c in caught)
     assert (sel.weights >= 0).all() and np.allclose(sel.weights.sum(1), 1)
     assert frame.dtype == np.uint8
+
+
+def test_matched_reaches_the_target_sigma(synth, small_model):
+    rng = np.random.default_rng(4)
+    w = rng.dirichlet(np.ones(small_model.n_prototypes), size=small_model.n_regions)
+    sel = synth.select(w, "matched")
+    blended = synthesize_bands_reference(synth, synth.select(w, "regional_blend"))
+    matched = synthesize_bands_reference(synth, sel)
+    from facedetail.statistics import tile_sigma
+
+    grid = small_model.config.grid
+    face = small_model.tile_face
+    before = tile_sigma(blended[:4], small_model.canvas_shape, grid)[:, face].mean()
+    after = tile_sigma(matched[:4], small_model.canvas_shape, grid)[:, face].mean()
+    regional = np.einsum("rgk,rn->ngk", synth.tile_masks, w)
+    target = np.einsum("ngk,nfgk->fgk", regional, small_model.sigma)[:4][:, face].mean()
+    assert before < 0.9 * target  # blending loses σ...
+    assert abs(after - target) < 0.15 * target  # ...the gain brings it back
+    np.testing.assert_allclose(matched[-1], blended[-1])  # L3 untouched

@@ -20,8 +20,6 @@ import numpy as np
 from . import __version__
 from ._errors import InputError
 
-EVAL_MODE_NAMES = ("enhance", "stats", "auto", "blend", "regional_blend", "nearest", "warp_only")
-
 __all__ = ["main"]
 
 
@@ -890,10 +888,12 @@ def _parser() -> argparse.ArgumentParser:
         metavar="N",
         help="evaluate an even sample of N held-out frames (default: all)",
     )
+    from .evaluation import EVAL_MODES
+
     e.add_argument(
         "--modes",
-        default=",".join(EVAL_MODE_NAMES),
-        help="comma-separated modes (default: all of " + ", ".join(EVAL_MODE_NAMES) + ")",
+        default=",".join(EVAL_MODES),
+        help="comma-separated modes (default: all of " + ", ".join(EVAL_MODES) + ")",
     )
     e.add_argument(
         "--no-flicker",

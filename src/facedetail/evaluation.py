@@ -55,7 +55,9 @@ __all__ = [
     "worst_index",
 ]
 
-EVAL_MODES = ("enhance", "stats", "auto", "blend", "regional_blend", "nearest", "warp_only")
+EVAL_MODES = (
+    "enhance", "stats", "auto", "matched", "blend", "regional_blend", "nearest", "warp_only"
+)
 METRICS = ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error", "flicker")
 Progress = Callable[[Iterable, str], Iterable]
 

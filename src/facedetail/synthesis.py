@@ -21,6 +21,9 @@ is then built in the pyramid domain, in the reference geometry:
       ``enhance`` in regions where one prototype dominates (largest weight
       at least ``auto_threshold``), ``stats`` where the weights are spread
       (the thesis's rule of thumb, 4.2.4);
+  ``matched`` (ours)
+      blended like ``regional_blend``, then every tile of every high band
+      scaled to eq 10's target Σ (see :meth:`Synthesizer.match_sigma`);
   ``nearest``
       every band of the whole face from the largest-weight prototype of the
       whole-face weights (a baseline).
@@ -63,6 +66,7 @@ from .alignment import (
     ycc_to_rgb,
 )
 from .regions import tile_edges
+from .statistics import tile_sigma
 
 __all__ = [
     "MODES",
@@ -73,7 +77,7 @@ __all__ = [
     "synthesize_bands_reference",
 ]
 
-MODES = ("enhance", "stats", "auto", "regional_blend", "blend", "nearest")
+MODES = ("enhance", "stats", "auto", "matched", "regional_blend", "blend", "nearest")
 _WHOLE_FACE = ("blend", "nearest")
 
 
@@ -124,7 +128,7 @@ class Selection:
     weights : ndarray, shape (R, n)
         Blending weights of every region.
     modes : list of str
-        Per region: ``"blend"``, ``"enhance"`` or ``"stats"``.
+        Per region: ``"blend"``, ``"enhance"``, ``"stats"`` or ``"matched"``.
     group_of_band : ndarray of int, shape (F,)
         The group of every high band: bands of one group share their choice.
     first, second : ndarray of int, shape (Q, R, G, G)
@@ -357,6 +361,8 @@ class Synthesizer:
     cache_mb : float
         Memory for pre-collapsed ``enhance`` regions (exact full-canvas
         images of one prototype's high bands under one region's masks).
+    max_gain : float
+        Largest amplification ``matched`` applies to a tile's blended band.
     """
 
     def __init__(
@@ -369,6 +375,7 @@ class Synthesizer:
         interpolation: str = "bicubic",
         stats_group: str = "tile",
         cache_mb: float = 128.0,
+        max_gain: float = 4.0,
     ) -> None:
         if stats_group not in ("level", "band", "tile"):
             raise ValueError(f"stats_group must be 'level', 'band' or 'tile', got {stats_group!r}")
@@ -447,6 +454,7 @@ class Synthesizer:
         self.neutral_rgb = np.ascontiguousarray(np.clip(ycc_to_rgb(model.images[0]), 0, 1))
         self.border = border_lines(canvas)
         self.cache_mb = cache_mb
+        self.max_gain = max_gain
         self._enhance_cache: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
 
     # ----------------------------------------------------------------- geometry
@@ -577,6 +585,8 @@ class Synthesizer:
         top = weights.argmax(axis=1)
         if mode in ("regional_blend", "blend"):
             modes = ["blend"] * n_r
+        elif mode == "matched":
+            modes = ["matched"] * n_r
         elif mode == "auto":
             modes = [
                 "enhance" if weights[r, top[r]] >= self.auto_threshold else "stats"
@@ -649,7 +659,7 @@ class Synthesizer:
         uniform = (first == first[:1, :, :1, :1]).all(axis=(0, 2, 3))
         static = enhance & uniform & (selection.fade.max(axis=(0, 2, 3)) == 0)
         skip = static if precollapse else np.zeros_like(static)
-        blend = np.array([m == "blend" for m in selection.modes])
+        blend = np.array([m in ("blend", "matched") for m in selection.modes])
         bands: list[np.ndarray | None] = [None] * pyr.n_bands
         lowest = pyr.band_shapes[-1]
         low = np.empty(lowest, np.float32)
@@ -686,11 +696,36 @@ class Synthesizer:
                         out[k] += extra
                 for k, f in enumerate(members):
                     bands[f] = out[k]
+        if "matched" in selection.modes:
+            bands = self.match_sigma(bands, selection)
         y = pyr.collapse(bands)
         for r in np.flatnonzero(skip):
             y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
         chroma = self._chroma(w)
         return np.dstack([y, chroma[0], chroma[1]]).astype(np.float32)
+
+    def match_sigma(self, bands: list, selection: Selection) -> list:
+        """``matched``: scale blended high bands so every tile reaches eq 10's Σ.
+
+        Per high band f and tile k, the target is eq 10's
+        ``Σ = Σ_i w_i σ(P_i^f, k)`` (with the tile's feathered region weights);
+        the blended band is multiplied by ``Σ / σ(blend^f, k)``, clipped to
+        [1, ``max_gain``] and interpolated bilinearly between tile centres.
+        Blending keeps what the prototypes share and averages away what is
+        particular to each (their noise, small misalignments); the gain gives
+        back the detail energy that averaging took.
+        """
+        grid = self.model.config.grid
+        canvas = self.model.canvas_shape
+        regional = np.einsum("rgk,rn->ngk", self.tile_masks, selection.weights)
+        target = np.einsum("ngk,nfgk->fgk", regional, self.model.sigma)
+        current = tile_sigma([b for b in bands[:-1]], canvas, grid)
+        gain = np.clip(target / np.maximum(current, 1e-9), 1.0, self.max_gain).astype(np.float32)
+        out = []
+        for f, band in enumerate(bands[:-1]):
+            g = cv2.resize(gain[f], (band.shape[1], band.shape[0]), interpolation=cv2.INTER_LINEAR)
+            out.append((band * g).astype(band.dtype))
+        return [*out, bands[-1]]
 
     def _chroma(self, weights: np.ndarray) -> np.ndarray:
         h, w = self.model.canvas_shape
@@ -808,7 +843,7 @@ def synthesize_bands_reference(synth: Synthesizer, selection: Selection) -> list
         band = np.zeros(shape)
         for r in range(synth.n_regions):
             mask = grid.dense[r].astype(np.float64)
-            if f == pyr.n_bands - 1 or selection.modes[r] == "blend":
+            if f == pyr.n_bands - 1 or selection.modes[r] in ("blend", "matched"):
                 x = np.tensordot(w[r], stack, axes=1)
             else:
                 rows, cols = grid.tile_row[:, None], grid.tile_col[None, :]
@@ -821,4 +856,6 @@ def synthesize_bands_reference(synth: Synthesizer, selection: Selection) -> list
                 x = np.where(t > 0, (1 - t) * xa + t * xb, xa)
             band += mask * x
         out.append(band)
+    if "matched" in selection.modes:
+        out = synth.match_sigma(out, selection)
     return out
