@@ -66,8 +66,7 @@ def test_blend_with_one_weight_vector_is_the_weighted_average(synth, small_model
     assert np.abs(canvas[..., 1:] - average[..., 1:]).mean() < 2e-3
 
 
-@pytest.mark.parametrize("mode", ["enhance", "stats", "auto", "matched", "regional_blend",
-                                  "blend"])
+@pytest.mark.parametrize("mode", ["enhance", "stats", "auto", "matched", "regional_blend", "blend"])
 def test_fast_path_equals_the_reference_path(synth, small_model, mode):
     rng = np.random.default_rng(3)
     w = rng.dirichlet(np.ones(small_model.n_prototypes) * 0.3, size=small_model.n_regions)

@@ -56,7 +56,14 @@ __all__ = [
 ]
 
 EVAL_MODES = (
-    "enhance", "stats", "auto", "matched", "blend", "regional_blend", "nearest", "warp_only"
+    "enhance",
+    "stats",
+    "auto",
+    "matched",
+    "blend",
+    "regional_blend",
+    "nearest",
+    "warp_only",
 )
 METRICS = ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error", "flicker")
 Progress = Callable[[Iterable, str], Iterable]
