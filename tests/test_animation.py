@@ -74,3 +74,22 @@ def test_temporal_weights_on_a_real_track(small_model, short_track):
     w1 = temporal_weights(synth, targets, 2.0)
     assert w0.shape == (12, small_model.n_regions, small_model.n_prototypes)
     assert np.abs(np.diff(w1, axis=0)).mean() < np.abs(np.diff(w0, axis=0)).mean()
+
+
+def test_a_second_solver_takes_over_when_piqp_stops_short(monkeypatch):
+    import qpsolvers
+
+    real = qpsolvers.solve_qp
+    tried = []
+
+    def flaky(*args, solver=None, **kwargs):
+        tried.append(solver)
+        return (
+            None if solver == "piqp" and len(tried) == 1 else real(*args, solver=solver, **kwargs)
+        )
+
+    monkeypatch.setattr(qpsolvers, "solve_qp", flaky)
+    a, b = _problem(4)
+    w = solve_temporal(a, b, 0.0)
+    assert tried[:2] == ["piqp", "clarabel"]
+    np.testing.assert_allclose(w, np.stack([simplex_least_squares(a, bt) for bt in b]), atol=1e-5)

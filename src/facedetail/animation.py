@@ -8,8 +8,8 @@ Weights of all frames are solved together per region (eq 13-15):
 ``A`` the region's prototype control points, ``b_t`` the frame's, ``m`` the
 number of coordinates (so λ means the same for small and large regions: one
 unit of λ trades a weight jump of 1 against a mean squared miss of 1 px²).
-It is one sparse banded QP per region, solved by piqp; λ = 0 solves the
-frames independently.
+It is one sparse banded QP per region, solved by piqp (clarabel if piqp stops
+short); λ = 0 solves the frames independently.
 
 Texture must not flicker (5.4): a choice of high-band prototype (per region
 for ``enhance``, per region and tile for ``stats``) is held for at least
@@ -72,10 +72,19 @@ def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
         p = data.tocsc()
     q = -(b @ a).ravel() / m
     eq = sp.kron(sp.eye(t), sp.csc_matrix(np.ones((1, n)))).tocsc()
-    y = solve_qp(
-        p, q, A=eq, b=np.ones(t), lb=np.zeros(t * n), solver="piqp", eps_abs=1e-10, eps_rel=1e-10
-    )
-    if y is None:  # pragma: no cover - the QP is always feasible
+    y = None
+    # The QP is always feasible and convex; an interior-point solver can still stop short on
+    # badly scaled data, so a second solver and then looser tolerances are tried.
+    for solver, eps in (("piqp", 1e-10), ("clarabel", 1e-10), ("piqp", 1e-7)):
+        tol = (
+            {"eps_abs": eps, "eps_rel": eps}
+            if solver == "piqp"
+            else {"tol_gap_abs": eps, "tol_gap_rel": eps, "tol_feas": eps}
+        )
+        y = solve_qp(p, q, A=eq, b=np.ones(t), lb=np.zeros(t * n), solver=solver, **tol)
+        if y is not None:
+            break
+    if y is None:  # pragma: no cover - not seen with any data so far
         raise RuntimeError("the temporal weight QP found no solution")
     y = np.clip(y.reshape(t, n), 0.0, None)
     return y / y.sum(axis=1, keepdims=True)
