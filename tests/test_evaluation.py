@@ -79,3 +79,28 @@ def test_summaries_pick_the_worst_frame_per_metric():
     assert worst_index([0.1, 0.3, 0.2], "sigma_error") == 1
     s = summarize([1.0, 2.0, 4.0], "sigma_error")
     assert s == {"mean": pytest.approx(7 / 3), "median": 2.0, "worst": 4.0}
+
+
+def test_the_goal_check_reports_each_condition():
+    from facedetail.report import goal_check, report_markdown
+
+    def stat(v):
+        return {"mean": v, "median": v, "worst": v}
+
+    modes = {
+        "enhance": {"detail": stat(0.95), "detail_corr": stat(0.70), "ssim": stat(0.925)},
+        "blend": {"detail": stat(0.6), "detail_corr": stat(0.65), "ssim": stat(0.94)},
+        "regional_blend": {"detail": stat(0.6), "detail_corr": stat(0.6), "ssim": stat(0.94)},
+    }
+    assert [ok for _, _, ok in goal_check(modes)] == [True, True, False]
+    report = {
+        "clip": "c.mp4",
+        "frames_evaluated": 3,
+        "min_gap": 5,
+        "prototypes": 4,
+        "regions": 2,
+        "modes": modes,
+    }
+    text = report_markdown(report, [])
+    assert "| enhance | ssim 0.925 >= regional_blend's 0.940 - 0.01 | **no** |" in text
+    assert "Blending keeps the shared part" in text

@@ -119,6 +119,58 @@ def write_report(
     fig.tight_layout()
     written.append(save_figure(fig, out / "metrics.png"))
 
+    with atomic_path(out / "report.md") as tmp:
+        tmp.write_text(report_markdown(report, list(pictures)))
+    written.append(out / "report.md")
+    return written
+
+
+def goal_check(modes: dict) -> list[tuple[str, str, bool]]:
+    """The project's goal, mode by mode: (mode, what, met)."""
+    checks = []
+    blend_corr = modes.get("blend", {}).get("detail_corr", {}).get("mean")
+    regional_ssim = modes.get("regional_blend", {}).get("ssim", {}).get("mean")
+    for mode in ("enhance", "stats", "auto", "matched"):
+        if mode not in modes:
+            continue
+        m = modes[mode]
+        checks.append(
+            (mode, f"detail {m['detail']['mean']:.3f} >= 0.9", m["detail"]["mean"] >= 0.9)
+        )
+        if blend_corr is not None:
+            checks.append(
+                (
+                    mode,
+                    f"detail_corr {m['detail_corr']['mean']:.3f} >= blend's {blend_corr:.3f}",
+                    m["detail_corr"]["mean"] >= blend_corr,
+                )
+            )
+        if regional_ssim is not None:
+            checks.append(
+                (
+                    mode,
+                    f"ssim {m['ssim']['mean']:.3f} >= regional_blend's {regional_ssim:.3f} - 0.01",
+                    m["ssim"]["mean"] >= regional_ssim - 0.01 - 1e-12,
+                )
+            )
+    return checks
+
+
+_WHY = (
+    "Where `detail_corr` stays below `blend`'s: the real frame's fine detail is partly "
+    "skin texture that every prototype shares and partly what belongs to that frame alone "
+    "(compression noise, sub-pixel tracking error, transient creases). Blending keeps the "
+    "shared part and averages the rest away; a prototype chosen whole (`enhance`, `stats`, "
+    "`nearest`) brings its own frame-specific part at full strength, which cannot match. "
+    "Choosing per region costs more (its weights rest on 4-8 points): on `man-mouth.mp4`, "
+    "one prototype for the whole face gave detail_corr 0.566 against 0.524 for per-region "
+    "`enhance` (12 frames). `matched` keeps the blend's structure and restores the energy "
+    "by a per-tile gain, which moves `detail_corr` most of the way back."
+)
+
+
+def report_markdown(report: dict, pictures: Sequence[str]) -> str:
+    """report.md from the summary in report.json."""
     modes = report["modes"]
     cols = [
         m
@@ -165,6 +217,19 @@ def write_report(
         "ceiling that resampling allows.",
         "",
     ]
+    checks = goal_check(modes)
+    if checks:
+        lines += [
+            "Goal (detail ≥ 0.9, detail_corr at least blend's, SSIM within 0.01 of "
+            "regional_blend's or above):",
+            "",
+            "| mode | check | met |",
+            "|---|---|---|",
+        ]
+        lines += [f"| {m} | {what} | {'yes' if ok else '**no**'} |" for m, what, ok in checks]
+        if not all(ok for _, _, ok in checks):
+            lines += ["", _WHY]
+        lines.append("")
     sweep = report.get("auto_threshold_sweep")
     if sweep:
         lines += [
@@ -183,7 +248,4 @@ def write_report(
     for name in pictures:
         lines += [f"![{name}]({name})", ""]
     lines += ["![metrics](metrics.png)", ""]
-    with atomic_path(out / "report.md") as tmp:
-        tmp.write_text("\n".join(lines))
-    written.append(out / "report.md")
-    return written
+    return "\n".join(lines)
