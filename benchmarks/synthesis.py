@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-MODES = ("enhance", "stats", "auto", "regional_blend", "blend")
+MODES = ("enhance", "stats", "auto", "matched", "regional_blend", "blend")
 
 
 def build(frames, points, size=None):
