@@ -13,6 +13,7 @@ from .alignment import (
     TONE_METHODS,
     align_prototypes,
     face_mask,
+    fit_similarity,
     normalize_tone,
     rgb_to_ycc,
     skin_mask,
@@ -169,6 +170,15 @@ class ActorModel:
     @property
     def canvas_shape(self) -> tuple[int, int]:
         return int(self.images.shape[1]), int(self.images.shape[2])
+
+    def pose_similarity(self, points: np.ndarray) -> np.ndarray:
+        """Similarity (2x3) taking a frame's points to the neutral's head position.
+
+        Fitted on the stable points; their positions do not depend on the
+        derived (forehead) points, so tracked and extended points give the same.
+        """
+        stable = list(self.scheme.stable)
+        return fit_similarity(np.asarray(points)[stable], self.points[0][stable])
 
     def pyramid(self) -> SteerablePyramid:
         """The pyramid operator for this model's canvas."""

@@ -345,20 +345,6 @@ def _check_against_model(points: np.ndarray, model, what: str) -> None:
         )
 
 
-def _pose_normalized(model, frame: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """A real frame moved into the neutral's head position (for side-by-sides)."""
-    import cv2
-
-    from .alignment import fit_similarity
-
-    stable = list(model.scheme.stable)
-    sim = fit_similarity(points[stable], model.points[0][stable])
-    h, w = frame.shape[:2]
-    return cv2.warpAffine(
-        frame, sim, (w, h), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE
-    )
-
-
 def _synthesizer(args: argparse.Namespace, model):
     from .synthesis import Synthesizer
 
@@ -376,6 +362,7 @@ def _warnings_to_notices():
 
 
 def cmd_synthesize(args: argparse.Namespace) -> int:
+    from .evaluation import pose_normalized
     from .io import atomic_path
     from .model_file import load_model
 
@@ -394,7 +381,7 @@ def cmd_synthesize(args: argparse.Namespace) -> int:
         raise InputError(str(exc)) from None
     dt = time.perf_counter() - t0
     if args.compare and real is not None:
-        image = np.concatenate([_pose_normalized(model, real, points), image], axis=1)
+        image = np.concatenate([pose_normalized(model, real, points), image], axis=1)
     import imageio.v3 as iio
 
     with atomic_path(out) as tmp:
@@ -544,7 +531,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     summary = {
         m: {metric: summarize(v, metric) for metric, v in per_frame[m].items()} for m in modes
     }
-    sweep = _auto_sweep(synth, ev, points, posed, args) if "auto" in modes else {}
+    sweep = (
+        _auto_sweep(synth, ev, points, posed, args, per_frame["auto"]) if "auto" in modes else {}
+    )
     if not args.no_flicker:
         all_idx = [i for i in range(len(source)) if track.found[i]]
         clip = source.read(all_idx)
@@ -606,19 +595,28 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _auto_sweep(synth, ev, points, posed, args) -> dict:
-    """auto at three thresholds: the share of enhance regions and the main metrics."""
+def _auto_sweep(synth, ev, points, posed, args, measured: dict) -> dict:
+    """auto at three thresholds: the share of enhance regions and the main metrics.
+
+    The share follows from the weights alone; at the threshold the main pass
+    used, its metrics (``measured``, per frame) are reused rather than redone.
+    """
+    largest = np.stack([synth.weights(synth.canvas_points(p))[0].max(axis=1) for p in points])
+    keys = ("ssim", "detail", "detail_corr")
     sweep = {}
     for threshold in (0.4, 0.6, 0.8):
-        synth.auto_threshold = threshold
-        acc, enhanced = [], []
-        for k in range(len(points)):
-            image, sel = synth.synthesize(points[k], "auto")
-            acc.append(ev.compare(image, posed[k], points[k]))
-            enhanced.append(sel.modes.count("enhance") / len(sel.modes))
+        if threshold == args.auto_threshold:
+            means = {m: float(np.mean(measured[m])) for m in keys}
+        else:
+            synth.auto_threshold = threshold
+            acc = [
+                ev.compare(synth.synthesize(p, "auto")[0], q, p)
+                for p, q in zip(points, posed, strict=True)
+            ]
+            means = {m: float(np.mean([a[m] for a in acc])) for m in keys}
         sweep[f"{threshold:g}"] = {
-            "enhance_fraction": float(np.mean(enhanced)),
-            **{m: float(np.mean([a[m] for a in acc])) for m in ("ssim", "detail", "detail_corr")},
+            "enhance_fraction": float((largest >= threshold).mean()),
+            **means,
         }
     synth.auto_threshold = args.auto_threshold
     return sweep
@@ -626,11 +624,9 @@ def _auto_sweep(synth, ev, points, posed, args) -> dict:
 
 def _zooms(model, points: np.ndarray) -> list[tuple[slice, slice]]:
     """Crops (canvas coordinates) around the mouth and the brows and eyes, for close-ups."""
-    from .alignment import apply_affine, fit_similarity
+    from .alignment import apply_affine
 
-    stable = list(model.scheme.stable)
-    sim = fit_similarity(points[stable], model.points[0][stable])
-    pts = apply_affine(sim, points) - np.array(model.box[:2])
+    pts = apply_affine(model.pose_similarity(points), points) - np.array(model.box[:2])
     h, w = model.canvas_shape
     groups = [pts[48:68], pts[17:48]] if model.scheme.name == "dlib68" else [pts]
     out = []

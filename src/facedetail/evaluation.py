@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 
 from .actor import ActorModel
-from .alignment import face_mask, fit_similarity, rgb_to_ycc, warp_to_reference
+from .alignment import face_mask, rgb_to_ycc, warp_to_reference
 from .animation import animate
 from .pyramid import SteerablePyramid
 from .regions import face_tiles
@@ -51,6 +51,7 @@ __all__ = [
     "METRICS",
     "Evaluator",
     "held_out_frames",
+    "pose_normalized",
     "summarize",
     "worst_index",
 ]
@@ -85,6 +86,26 @@ def held_out_frames(
     return frames
 
 
+def pose_normalized(model: ActorModel, frame: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """A frame moved into the neutral's head position (one bicubic resampling).
+
+    Parameters
+    ----------
+    model : ActorModel
+    frame : ndarray, shape (H, W, 3)
+    points : ndarray, shape (n_points, 2)
+        The frame's control points.
+    """
+    h, w = frame.shape[:2]
+    return cv2.warpAffine(
+        frame,
+        model.pose_similarity(points),
+        (w, h),
+        flags=cv2.INTER_CUBIC,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+
+
 def _band_masks(mask: np.ndarray, shapes: Sequence[tuple[int, int]]) -> list[np.ndarray]:
     out = []
     for shape in shapes:
@@ -110,26 +131,18 @@ class Evaluator:
     # ---------------------------------------------------------------- geometry
     def pose_normalized(self, frame: np.ndarray, points: np.ndarray) -> np.ndarray:
         """The real frame in the neutral's head position (one bicubic resampling)."""
-        stable = list(self.model.scheme.stable)
-        sim = fit_similarity(points[stable], self.model.points[0][stable])
-        h, w = frame.shape[:2]
-        return cv2.warpAffine(
-            frame, sim, (w, h), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE
-        )
+        return pose_normalized(self.model, frame, points)
 
     def warp_only(self, frame: np.ndarray, points: np.ndarray) -> np.ndarray:
         """The real frame sent to the reference geometry and back, like a synthesis."""
         m = self.model
         target = self.synth.canvas_points(points)
-        ext = m.scheme.extend(points)
-        stable = list(m.scheme.stable)
-        sim = fit_similarity(ext[stable], m.scheme.extend(m.points[0])[stable])
         aligned, _ = warp_to_reference(
             frame,
             target,
             m.reference,
             m.segments,
-            sim,
+            m.pose_similarity(points),
             m.box,
             m.config.warp,
             m.config.interpolation,

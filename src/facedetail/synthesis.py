@@ -61,7 +61,6 @@ from .alignment import (
     _YCC_TO_RGB,
     apply_affine,
     border_lines,
-    fit_similarity,
     warp_lines,
     ycc_to_rgb,
 )
@@ -479,11 +478,8 @@ class Synthesizer:
         if not np.isfinite(points).all():
             bad = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
             raise ValueError(f"target control point {bad} is not a number")
-        stable = list(m.scheme.stable)
         ext = m.scheme.extend(points)
-        neutral = m.scheme.extend(m.points[0])
-        sim = fit_similarity(ext[stable], neutral[stable])
-        return apply_affine(sim, ext) - np.array(m.box[:2], dtype=np.float64)
+        return apply_affine(m.pose_similarity(points), ext) - np.array(m.box[:2], dtype=np.float64)
 
     def _region_points(self, min_points: int) -> list[np.ndarray]:
         """Control points of every region: inside it or on its boundary (eq 8, 12).
