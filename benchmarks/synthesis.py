@@ -93,11 +93,11 @@ def main() -> None:
     )
     args = p.parse_args()
     from facedetail.io import open_source
-    from facedetail.tracking import track_frames
+    from facedetail.tracking import DEFAULT_SMOOTH, track_frames
 
     source = open_source(Path(args.data) / "clips" / f"{args.clip}.mp4")
     frames = np.stack(list(source.iter_frames()))
-    points, found = track_frames(frames)
+    points, found = track_frames(frames, smooth=DEFAULT_SMOOTH)
     if not found.all():
         sys.exit("benchmark needs a face in every frame")
     start = len(frames) // 3

@@ -67,6 +67,33 @@ def test_track_build_inspect(short_clip, tmp_path, capsys):
     assert (pictures / "summary.json").is_file()
 
 
+def test_track_smoothing_option(short_clip, short_track, tmp_path, capsys):
+    from facedetail.io import read_track
+
+    raw, _ = short_track
+    code, out, _ = run(capsys, "track", short_clip, "-o", tmp_path / "a.npz", "--smooth", "0", "-q")
+    assert code == 0, out
+    np.testing.assert_array_equal(read_track(tmp_path / "a.npz").points, raw)
+    assert run(capsys, "track", short_clip, "-o", tmp_path / "b.npz", "-q")[0] == 0
+    change = np.abs(read_track(tmp_path / "b.npz").points - raw)  # a video: smoothed by default
+    assert change.max() > 0.1 and np.median(change) < 2.0
+    code, _, err = run(capsys, "track", short_clip, "-o", tmp_path / "c.npz", "--smooth", "-1")
+    assert_one_line_error(code, err, "--smooth must be a number >= 0")
+    assert not (tmp_path / "c.npz").exists()
+    code, _, err = run(
+        capsys,
+        "build",
+        short_clip,
+        "-o",
+        tmp_path / "m.fdm",
+        "--points",
+        tmp_path / "a.npz",
+        "--smooth",
+        "2",
+    )
+    assert_one_line_error(code, err, "--smooth applies to dlib's tracking")
+
+
 def test_explicit_prototype_frames(short_clip, tmp_path, capsys):
     model = tmp_path / "actor.fdm"
     code, out, _ = run(

@@ -1,7 +1,14 @@
+import cv2
 import numpy as np
 import pytest
 
-from facedetail.tracking import LandmarkTracker, interpolate_missing, track_frames
+from facedetail.tracking import (
+    LandmarkTracker,
+    interpolate_missing,
+    landmark_flow,
+    smooth_track,
+    track_frames,
+)
 
 
 def test_dlib_finds_68_points_on_real_frames_deterministically(man_mouth_frames):
@@ -39,3 +46,77 @@ def test_interpolation_fills_missing_frames():
     np.testing.assert_allclose(filled[:, 0, 0], [0, 2, 4, 6, 8])
     with pytest.raises(ValueError, match="no frame has control points"):
         interpolate_missing(points, np.zeros(5, bool))
+
+
+def _blink_path(n=40):
+    """One point's true path: still, a fast 6-pixel drop over two frames, still again."""
+    y = np.zeros(n)
+    y[20], y[21:] = 3.0, 6.0
+    return np.stack([np.linspace(0, 4, n), y], axis=-1)[:, None, :]  # (n, 1, 2)
+
+
+def test_smoothing_removes_jitter_and_keeps_fast_motion():
+    rng = np.random.default_rng(1)
+    truth = _blink_path()
+    found = np.ones(len(truth), bool)
+    detected = truth + rng.normal(0, 0.7, truth.shape)
+    motion = np.zeros_like(truth)
+    motion[1:] = np.diff(truth, axis=0) + rng.normal(0, 0.05, (len(truth) - 1, 1, 2))
+    ok = np.ones(truth.shape[:2], bool)
+    error = smooth_track(detected, found, motion, ok, 4.0) - truth
+    assert np.abs(error).std() < 0.5 * np.abs(detected - truth).std()
+    assert np.abs(error[19:23]).max() < 1.0  # the drop stays a drop
+    # Without a reliable motion (or with strength 0) the detections are kept.
+    np.testing.assert_array_equal(smooth_track(detected, found, motion, ~ok, 4.0), detected)
+    np.testing.assert_array_equal(smooth_track(detected, found, motion, ok, 0.0), detected)
+
+
+def test_smoothing_stops_at_frames_without_a_face():
+    rng = np.random.default_rng(2)
+    points = rng.normal(size=(12, 3, 2))
+    found = np.ones(12, bool)
+    found[6] = False
+    points[6] = np.nan
+    motion, ok = np.zeros_like(points), np.ones((12, 3), bool)
+    out = smooth_track(points, found, motion, ok)
+    assert np.isnan(out[6]).all() and not np.isnan(out[found]).any()
+    other = points.copy()
+    other[7:] += 100.0  # the other run changes nothing in this one
+    np.testing.assert_array_equal(smooth_track(other, found, motion, ok)[:6], out[:6])
+    # Zero motion: each run is pulled toward its own mean, and keeps it.
+    np.testing.assert_allclose(out[:6].mean(axis=0), points[:6].mean(axis=0))
+    assert out[:6].std(axis=0).max() < points[:6].std(axis=0).max()
+
+
+def test_bad_smoothing_parameters():
+    points, found = np.zeros((9, 2, 2)), np.ones(9, bool)
+    motion, ok = np.zeros((9, 2, 2)), np.ones((9, 2), bool)
+    with pytest.raises(ValueError, match="strength must be finite and >= 0"):
+        smooth_track(points, found, motion, ok, -1.0)
+    with pytest.raises(ValueError, match="do not match points"):
+        smooth_track(points, found, motion[:, :1], ok, 1.0)
+
+
+def test_flow_measures_a_known_sub_pixel_motion(man_mouth_frames, short_track):
+    grey = cv2.cvtColor(np.ascontiguousarray(man_mouth_frames[0]), cv2.COLOR_RGB2GRAY)
+    shift = np.float32([[1, 0, 1.5], [0, 1, -0.75]])
+    moved = cv2.warpAffine(grey, shift, grey.shape[::-1], flags=cv2.INTER_CUBIC)
+    points = short_track[0][0]
+    motion, ok = landmark_flow(grey, moved, points)
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(np.median(motion[ok], axis=0), [1.5, -0.75], atol=0.05)
+    assert np.abs(motion[ok] - [1.5, -0.75]).max() < 0.3
+    # On a flat image there is nothing to follow: no motion is kept.
+    flat = np.full_like(grey, 128)
+    _, ok = landmark_flow(flat, flat, points)
+    assert not ok.any()
+
+
+def test_tracking_with_smoothing_is_deterministic_and_stays_near_dlib(man_mouth_frames):
+    frames = man_mouth_frames[:10]
+    raw, found = track_frames(frames)
+    smoothed, found2 = track_frames(frames, smooth=4.0)
+    np.testing.assert_array_equal(found, found2)
+    change = np.linalg.norm(smoothed - raw, axis=-1)
+    assert 0.05 < np.median(change) < 2.0
+    np.testing.assert_array_equal(track_frames(frames, smooth=4.0)[0], smoothed)

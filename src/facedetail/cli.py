@@ -74,8 +74,11 @@ def _describe(names: Sequence[str], limit: int = 8) -> str:
 def _track_source(args: argparse.Namespace, source):
     """Control points for every frame of ``source``: from --points or tracked by dlib."""
     from .io import Track, read_track
+    from .tracking import track_frames
 
     if getattr(args, "points", None):
+        if getattr(args, "smooth", None) is not None:
+            raise InputError("--smooth applies to dlib's tracking, not to the points of --points")
         track = read_track(args.points)
         points = np.full((len(source), track.n_points, 2), np.nan)
         found = np.zeros(len(source), bool)
@@ -88,11 +91,22 @@ def _track_source(args: argparse.Namespace, source):
         points[frames] = np.where(track.found[:, None, None], track.points, np.nan)
         found[frames] = track.found
         return Track(points, found, source.fps, source.size, str(source.path), track.stable)
-    from .tracking import track_frames
-
+    smooth = _smooth_strength(args, source)
     wrap = _progress(args.quiet)
-    points, found = track_frames(wrap(source.iter_frames(), "track", len(source)))
+    points, found = track_frames(wrap(source.iter_frames(), "track", len(source)), smooth=smooth)
     return Track(points, found, source.fps, source.size, str(source.path))
+
+
+def _smooth_strength(args: argparse.Namespace, source) -> float:
+    """--smooth, checked; by default DEFAULT_SMOOTH for a video, 0 (off) for an image folder."""
+    from .tracking import DEFAULT_SMOOTH
+
+    strength = getattr(args, "smooth", None)
+    if strength is None:
+        return DEFAULT_SMOOTH if source.kind == "video" else 0.0
+    if not (np.isfinite(strength) and strength >= 0):
+        raise InputError(f"--smooth must be a number >= 0, got {strength}")
+    return float(strength)
 
 
 def _report_missing(source, found: np.ndarray, what: str) -> None:
@@ -412,10 +426,16 @@ def _drive_points(args: argparse.Namespace, model):
         names = [f"row {i}" for i in range(len(points))]
         own = drive.suffix.lower() == ".npz" and _same_file(track.source, model.source)
         own = own or drive.suffix.lower() != ".npz"  # a marker file is the actor's own motion
+        if args.smooth is not None:
+            raise InputError(
+                "--smooth applies to dlib's tracking of a driving video, not to "
+                f"the points of {drive.name}"
+            )
     else:
         source = open_source(drive)
         points, found = track_frames(
-            _progress(args.quiet)(source.iter_frames(), "track", len(source))
+            _progress(args.quiet)(source.iter_frames(), "track", len(source)),
+            smooth=_smooth_strength(args, source),
         )
         fps, names = source.fps, source.names
         own = _same_file(str(source.path), model.source)
@@ -566,6 +586,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "geometry": "both in the neutral frame's head position; luminance inside the face "
         "mask of the frame's own geometry",
         "settings": {
+            "points": (
+                f"{Path(args.points).name} (as given)"
+                if args.points
+                else "dlib, stabilized along optical flow "
+                f"(--smooth {_smooth_strength(args, source):g})"
+            ),
             "auto_threshold": args.auto_threshold,
             "warp_step": args.warp_step,
             "lambda": args.lam,
@@ -717,6 +743,18 @@ def _add_synthesis_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_smooth_option(p: argparse.ArgumentParser) -> None:
+    from .tracking import DEFAULT_SMOOTH
+
+    p.add_argument(
+        "--smooth",
+        type=float,
+        metavar="S",
+        help="stabilize dlib's landmarks along their optical flow with strength S "
+        f"(0 = off; default {DEFAULT_SMOOTH:g} for a video, off for an image folder)",
+    )
+
+
 def _add_build_options(b: argparse.ArgumentParser) -> None:
     """Options shared by build and evaluate: where the points come from, how the model is built."""
     b.add_argument(
@@ -725,6 +763,7 @@ def _add_build_options(b: argparse.ArgumentParser) -> None:
         help="control points per frame (.npz track, .csv or .json markers) "
         "instead of tracking with dlib",
     )
+    _add_smooth_option(b)
     b.add_argument(
         "--prototypes",
         type=int,
@@ -783,6 +822,7 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("track", help="track facial landmarks in a video or image folder")
     t.add_argument("input", metavar="VIDEO_OR_DIR")
     t.add_argument("-o", "--output", required=True, help="track file (.npz, .csv or .json)")
+    _add_smooth_option(t)
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=cmd_track, points=None)
 
@@ -825,6 +865,7 @@ def _parser() -> argparse.ArgumentParser:
         "--drive", required=True, help="driving video (tracked on the fly), track (.npz) or markers"
     )
     a.add_argument("-o", "--output", required=True, help="video to write (.mp4)")
+    _add_smooth_option(a)
     a.add_argument(
         "--lambda",
         dest="lam",

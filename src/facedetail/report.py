@@ -188,7 +188,12 @@ def report_markdown(report: dict, pictures: Sequence[str]) -> str:
         "control points and compared with the real frame on the luminance inside the "
         "face mask of the frame's geometry; both are in the neutral frame's head position "
         "(the real frame moved there by the similarity fitted on its stable points). "
-        "`flicker` animates the whole clip by its own track.",
+        "`flicker` animates the whole clip by its own track."
+        + (
+            f" Control points: {report['settings']['points']}."
+            if "points" in report.get("settings", {})
+            else ""
+        ),
         "",
         "Means over frames (`detail`, `sharpness`, `flicker`: 1.0 = as real; "
         "`sigma_error`: lower is better):",

@@ -7,6 +7,15 @@ several faces are found, the one nearest the previous frame's face (the
 largest on the first frame) is kept.  dlib is given C-contiguous arrays:
 decoded video frames often are not, and dlib then returns wrong, run-to-run
 different points.
+
+dlib places its landmarks independently in every frame, so they jitter by
+about a pixel around the face's real motion; warped through Beier–Neely, that
+jitter moves the skin texture.  :func:`track_frames` can also measure every
+landmark's motion between consecutive frames with pyramidal Lucas–Kanade
+optical flow (kept where the forward and backward flows agree), and
+:func:`smooth_track` then keeps the positions near dlib's while making their
+frame-to-frame steps follow the measured motion: jitter goes, a blink's fast
+close stays.
 """
 
 from __future__ import annotations
@@ -16,7 +25,22 @@ from collections.abc import Callable, Iterable
 import cv2
 import numpy as np
 
-__all__ = ["LandmarkTracker", "interpolate_missing", "track_frames"]
+__all__ = [
+    "DEFAULT_SMOOTH",
+    "LandmarkTracker",
+    "interpolate_missing",
+    "landmark_flow",
+    "smooth_track",
+    "track_frames",
+]
+
+
+#: Default strength of :func:`smooth_track` for video: the ratio of dlib's
+#: frame-to-frame jitter variance (σ ≈ 0.4–0.55 px per coordinate, measured
+#: from the innovations z_t - z_{t-1} - m_t on the real clips) to the
+#: Lucas–Kanade error variance (≈ 0.16 px rms, measured on real frames moved
+#: by known smooth warps), which comes out at 7–12.
+DEFAULT_SMOOTH = 10.0
 
 
 class LandmarkTracker:
@@ -93,17 +117,21 @@ def track_frames(
     frames: Iterable[np.ndarray],
     tracker: LandmarkTracker | None = None,
     progress: Callable[[Iterable, str], Iterable] | None = None,
+    smooth: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Track the 68 landmarks through a sequence of frames.
 
     Parameters
     ----------
     frames : iterable of ndarray, shape (H, W, 3), uint8
-        RGB frames.
+        RGB frames, in time order when ``smooth`` is used.
     tracker : LandmarkTracker, optional
         A tracker to reuse (a new one by default).
     progress : callable, optional
         ``progress(iterable, description)`` wrapping the frame loop.
+    smooth : float
+        Strength of the flow-guided smoothing (:func:`smooth_track`); 0 keeps
+        dlib's points as they are.
 
     Returns
     -------
@@ -114,14 +142,25 @@ def track_frames(
     """
     tracker = tracker or LandmarkTracker()
     loop = frames if progress is None else progress(frames, "track")
-    points, found = [], []
+    points, found, motion, motion_ok = [], [], [], []
+    grey_before = None
     for frame in loop:
         pts = tracker(frame)
+        grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY) if smooth else None
+        m, ok = np.zeros((68, 2)), np.zeros(68, bool)
+        if smooth and pts is not None and found and found[-1]:
+            m, ok = landmark_flow(grey_before, grey, points[-1])
+        motion.append(m)
+        motion_ok.append(ok)
+        grey_before = grey
         found.append(pts is not None)
         points.append(pts if pts is not None else np.full((68, 2), np.nan))
     if not points:
         raise ValueError("no frames to track")
-    return np.stack(points), np.array(found)
+    points, found = np.stack(points), np.array(found)
+    if smooth:
+        points = smooth_track(points, found, np.stack(motion), np.stack(motion_ok), smooth)
+    return points, found
 
 
 def interpolate_missing(points: np.ndarray, found: np.ndarray) -> np.ndarray:
@@ -147,3 +186,110 @@ def interpolate_missing(points: np.ndarray, found: np.ndarray) -> np.ndarray:
     for c in range(flat.shape[1]):
         out[:, c] = np.interp(t, t[found], flat[found, c])
     return out.reshape(points.shape)
+
+
+def landmark_flow(
+    previous: np.ndarray, current: np.ndarray, points: np.ndarray, max_error: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Motion of points from one frame to the next, by Lucas–Kanade optical flow.
+
+    Parameters
+    ----------
+    previous, current : ndarray, shape (H, W), uint8
+        Consecutive grey frames.
+    points : ndarray, shape (P, 2)
+        Positions in ``previous``.
+    max_error : float
+        Largest forward–backward disagreement, in pixels, of a kept motion.
+
+    Returns
+    -------
+    motion : ndarray, shape (P, 2)
+        Displacement of every point (0 where not kept).
+    ok : ndarray of bool, shape (P,)
+        Whether the forward and the backward flow agree within ``max_error``.
+    """
+    lk = {
+        "winSize": (21, 21),
+        "maxLevel": 3,
+        "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
+    }
+    p0 = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 1, 2)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(previous, current, p0, None, **lk)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(current, previous, p1, None, **lk)
+    error = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
+    ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (error <= max_error)
+    motion = np.where(ok[:, None], (p1 - p0).reshape(-1, 2), 0.0).astype(np.float64)
+    return motion, ok
+
+
+def smooth_track(
+    points: np.ndarray,
+    found: np.ndarray,
+    motion: np.ndarray,
+    motion_ok: np.ndarray,
+    strength: float = 4.0,
+) -> np.ndarray:
+    """Landmark paths that stay near the detections and move as the image does.
+
+    For every point and coordinate, over each run of consecutive found frames,
+    the path p minimizes ``Σ_t (p_t - z_t)² + strength · Σ_t c_t (p_t - p_{t-1} - m_t)²``
+    with z the detected positions, m the measured motion from frame t-1 to t
+    and c_t = 1 where that motion was measured reliably (0 elsewhere: the path
+    is then free to follow the detections).  A tridiagonal least-squares
+    problem, solved exactly.  Detector jitter, independent from frame to frame,
+    is averaged out over about ``2·sqrt(strength)`` frames; motion the flow
+    sees is kept at full speed.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, P, 2)
+        Detected positions z; NaN where ``found`` is False.
+    found : ndarray of bool, shape (N,)
+    motion : ndarray, shape (N, P, 2)
+        ``motion[t]``: displacement of each point from frame t-1 to t (row 0 unused).
+    motion_ok : ndarray of bool, shape (N, P)
+        Whether ``motion[t]`` was measured reliably.
+    strength : float
+        Weight of the motion term (the ratio of detector to flow noise
+        variance); 0 returns the detections.
+
+    Returns
+    -------
+    ndarray, shape (N, P, 2)
+    """
+    from scipy.linalg import solve_banded
+
+    points = np.asarray(points, dtype=np.float64)
+    found = np.asarray(found, dtype=bool)
+    if strength < 0 or not np.isfinite(strength):
+        raise ValueError(f"the smoothing strength must be finite and >= 0, got {strength}")
+    if motion.shape != points.shape or motion_ok.shape != points.shape[:2]:
+        raise ValueError(
+            f"motion {motion.shape} and motion_ok {motion_ok.shape} do not match "
+            f"points {points.shape}"
+        )
+    out = points.copy()
+    if strength == 0:
+        return out
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], found.astype(np.int8), [0]])))
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        n = stop - start
+        if n < 2:
+            continue
+        z = points[start:stop]  # (n, P, 2)
+        c = strength * motion_ok[start + 1 : stop].astype(np.float64)  # (n-1, P): edge t-1 -> t
+        m = motion[start + 1 : stop]  # (n-1, P, 2)
+        for j in range(points.shape[1]):
+            cj = c[:, j]
+            ab = np.zeros((3, n))
+            ab[1] = 1.0
+            ab[1, 1:] += cj
+            ab[1, :-1] += cj
+            ab[0, 1:] = -cj
+            ab[2, :-1] = -cj
+            rhs = z[:, j].copy()
+            rhs[1:] += cj[:, None] * m[:, j]
+            rhs[:-1] -= cj[:, None] * m[:, j]
+            out[start:stop, j] = solve_banded((1, 1), ab, rhs)
+    return out
