@@ -40,6 +40,16 @@ def test_region_weights_obey_the_constraints_and_recover_known_weights(synth, sm
     np.testing.assert_allclose(whole[0], truth, atol=1e-4)  # 136 coordinates: unique
 
 
+def test_every_region_fits_its_weights_on_enough_points(small_model):
+    n = small_model.n_prototypes
+    synth = Synthesizer(small_model)
+    assert synth.min_points == max(4, -(-(n - 1) // 2))
+    assert all(2 * len(p) >= n - 1 for p in synth.point_sets)  # eq 12 is not underdetermined
+    more = Synthesizer(small_model, min_points=12)
+    assert all(len(p) >= 12 for p in more.point_sets)
+    assert all(set(a) <= set(b) for a, b in zip(synth.point_sets, more.point_sets, strict=True))
+
+
 def test_statistics_matching_picks_the_closest_sigma(small_model):
     synth = Synthesizer(small_model, stats_group="band")
     rng = np.random.default_rng(1)

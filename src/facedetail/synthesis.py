@@ -341,9 +341,13 @@ class Synthesizer:
     auto_threshold : float
         ``auto`` mode uses ``enhance`` in a region whose largest weight is at
         least this, ``stats`` elsewhere.
-    min_points : int
-        A region with fewer control points (inside it or on its boundary)
-        borrows the nearest ones up to this count.
+    min_points : int, optional
+        A region with fewer moving control points (inside it or on its
+        boundary) borrows the nearest ones up to this count.  By default
+        ``ceil((n - 1) / 2)`` for n prototypes (at least 4): eq 12 then has at
+        least as many equations (two per point) as free weights, so a
+        region's weights are determined by its points rather than left to
+        the solver among many that fit equally well.
     warp_step : int
         The target warp's field is evaluated every ``warp_step`` pixels and
         interpolated (1 = exact; the default 3 keeps it within about 0.6 px on the
@@ -369,7 +373,7 @@ class Synthesizer:
         model: ActorModel,
         feather: float = 1.5,
         auto_threshold: float = 0.6,
-        min_points: int = 4,
+        min_points: int | None = None,
         warp_step: int = 3,
         interpolation: str = "bicubic",
         stats_group: str = "tile",
@@ -425,6 +429,9 @@ class Synthesizer:
         grid = model.config.grid
         shapes = {*self.pyramid.band_shapes, self.chroma.shape[2:]}
         self.grids = {s: _band_grid(self.tile_masks, canvas, s, grid) for s in shapes}
+        if min_points is None:
+            min_points = max(4, -(-(n - 1) // 2))
+        self.min_points = min_points
         self.point_sets = self._region_points(min_points)
         # Tiles where a region's mask reaches (bilinear interpolation reaches one tile on).
         self.support = [
