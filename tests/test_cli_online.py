@@ -76,6 +76,23 @@ def test_synthesize_bad_points(model_file, short_track, tmp_path, capsys):
     assert not (tmp_path / "s.png").exists()
 
 
+@pytest.mark.parametrize(
+    "argv,pattern",
+    [
+        (["--auto-threshold", "1.5"], "--auto-threshold must be in \\[0, 1\\]"),
+        (["--min-points", "0"], "--min-points must be at least 1"),
+        (["--warp-step", "0"], "step must be a positive integer"),
+    ],
+)
+def test_bad_synthesis_options(model_file, short_track, tmp_path, capsys, argv, pattern):
+    pts = _points_file(tmp_path / "p.json", short_track[0][:1])
+    code, _, err = run(
+        capsys, "synthesize", model_file, "--points", pts, "-o", tmp_path / "s.png", *argv
+    )
+    assert_one_line_error(code, err, pattern)
+    assert not (tmp_path / "s.png").exists()
+
+
 def test_far_points_clamp_with_a_warning(model_file, short_track, tmp_path, capsys):
     points, _ = short_track
     far = points[10:11].copy()

@@ -362,7 +362,16 @@ def _check_against_model(points: np.ndarray, model, what: str) -> None:
 def _synthesizer(args: argparse.Namespace, model):
     from .synthesis import Synthesizer
 
-    return Synthesizer(model, auto_threshold=args.auto_threshold, warp_step=args.warp_step)
+    if not 0.0 <= args.auto_threshold <= 1.0:
+        raise InputError(f"--auto-threshold must be in [0, 1], got {args.auto_threshold}")
+    if args.min_points is not None and args.min_points < 1:
+        raise InputError(f"--min-points must be at least 1, got {args.min_points}")
+    return Synthesizer(
+        model,
+        auto_threshold=args.auto_threshold,
+        warp_step=args.warp_step,
+        min_points=args.min_points,
+    )
 
 
 def _warnings_to_notices():
@@ -594,6 +603,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             ),
             "auto_threshold": args.auto_threshold,
             "warp_step": args.warp_step,
+            "min_points": synth.min_points,
             "lambda": args.lam,
             "hold": args.hold,
             "fade": args.fade,
@@ -734,6 +744,13 @@ def _add_synthesis_options(p: argparse.ArgumentParser) -> None:
         type=float,
         default=0.6,
         help="auto: enhance where the largest weight is at least this (default 0.6)",
+    )
+    p.add_argument(
+        "--min-points",
+        type=int,
+        metavar="N",
+        help="moving control points each region's weights are fitted on at least "
+        "(default: half the prototypes, at least 4)",
     )
     p.add_argument(
         "--warp-step",
