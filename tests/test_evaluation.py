@@ -103,4 +103,4 @@ def test_the_goal_check_reports_each_condition():
     }
     text = report_markdown(report, [])
     assert "| enhance | ssim 0.925 >= regional_blend's 0.940 - 0.01 | **no** |" in text
-    assert "Blending keeps the shared part" in text
+    assert "Blending averages the prototypes' own parts away" in text

@@ -157,15 +157,16 @@ def goal_check(modes: dict) -> list[tuple[str, str, bool]]:
 
 
 _WHY = (
-    "Where `detail_corr` stays below `blend`'s: the real frame's fine detail is partly "
-    "skin texture that every prototype shares and partly what belongs to that frame alone "
-    "(compression noise, sub-pixel tracking error, transient creases). Blending keeps the "
-    "shared part and averages the rest away; a prototype chosen whole (`enhance`, `stats`, "
-    "`nearest`) brings its own frame-specific part at full strength, which cannot match. "
-    "Choosing per region costs more (its weights rest on 4-8 points): on `man-mouth.mp4`, "
-    "one prototype for the whole face gave detail_corr 0.566 against 0.524 for per-region "
-    "`enhance` (12 frames). `matched` keeps the blend's structure and restores the energy "
-    "by a per-tile gain, which moves `detail_corr` most of the way back."
+    "Where `detail_corr` stays below `blend`'s: part of a real frame's fine detail belongs to "
+    "that frame alone (compression noise, transient creases, the exact expression between two "
+    "prototypes). Blending averages the prototypes' own parts away and interpolates between "
+    "expressions; a prototype chosen whole (`enhance`, `stats`, `nearest`) brings the detail "
+    "of an expression at least `min_gap` frames away at full strength. Measured on "
+    "`man-mouth.mp4` (12 held-out frames, blend 0.760 there): the real frame 1, 2, 4 or 8 "
+    "frames from the target, used as the only prototype, correlates 0.810, 0.797, 0.774 and "
+    "0.644, so choosing reaches blend's correlation only with a prototype within about 4 "
+    "frames of the target. `matched` keeps the blend's structure and restores the energy by "
+    "a per-tile gain, which moves `detail_corr` most of the way back."
 )
 
 
