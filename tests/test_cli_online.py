@@ -42,6 +42,27 @@ def test_synthesize_from_a_video_frame_with_comparison(model_file, short_clip, t
     assert code == 0 and "left: the real frame, right: synthesized" in text
     img = iio.imread(out)
     assert img.shape == (480, 960, 3)
+    # The first frame has no predecessor; with --smooth 0 only that frame is tracked.
+    for frame, smooth in ((0, "10"), (53, "0")):
+        code, text, _ = run(
+            capsys,
+            "synthesize",
+            model_file,
+            "--from",
+            short_clip,
+            "--frame",
+            frame,
+            "--smooth",
+            smooth,
+            "-o",
+            tmp_path / f"{frame}.png",
+        )
+        assert code == 0, text
+    pts = _points_file(tmp_path / "p.json", np.zeros((1, 68, 2)))
+    code, _, err = run(
+        capsys, "synthesize", model_file, "--points", pts, "--smooth", "2", "-o", out
+    )
+    assert_one_line_error(code, err, "--smooth applies to dlib's tracking of --from")
 
 
 @pytest.mark.parametrize("mode", ["enhance", "auto", "blend", "regional_blend", "nearest"])

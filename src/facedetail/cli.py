@@ -321,11 +321,13 @@ def _reference_picture(model):
 def _target_points(args: argparse.Namespace, model):
     """Target control points (and the real frame, if any) for ``synthesize``."""
     from .io import open_source, read_track
-    from .tracking import LandmarkTracker
+    from .tracking import LandmarkTracker, track_frames
 
     if bool(args.points) == bool(args.source):
         raise InputError("give the target points with --points FILE or --from VIDEO")
     if args.points:
+        if args.smooth is not None:
+            raise InputError("--smooth applies to dlib's tracking of --from, not to --points")
         track = read_track(args.points)
         rows = np.flatnonzero(track.found)
         if args.frame is None:
@@ -344,11 +346,14 @@ def _target_points(args: argparse.Namespace, model):
     index = 0 if args.frame is None else args.frame
     if not 0 <= index < len(source):
         raise InputError(f"frame {index} is out of range: {source.path} has {len(source)} frames")
-    frame = source.read([index])[0]
-    points = LandmarkTracker()(frame)
-    if points is None:
+    smooth = _smooth_strength(args, source)
+    # Stabilizing needs the neighbours: track the frames within 7 of the chosen one.
+    lo, hi = (max(0, index - 7), min(len(source), index + 8)) if smooth else (index, index + 1)
+    frames = source.read(list(range(lo, hi)))
+    points, found = track_frames(frames, LandmarkTracker(), smooth=smooth)
+    if not found[index - lo]:
         raise InputError(f"{source.path}: no face in frame {index}")
-    return points, frame
+    return points[index - lo], frames[index - lo]
 
 
 def _check_against_model(points: np.ndarray, model, what: str) -> None:
@@ -867,6 +872,7 @@ def _parser() -> argparse.ArgumentParser:
         help="take the target points from a tracked frame of this video",
     )
     s.add_argument("--frame", type=int, help="frame (of --from, or row frame of --points)")
+    _add_smooth_option(s)
     s.add_argument(
         "--compare",
         action="store_true",
