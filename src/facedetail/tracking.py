@@ -35,11 +35,11 @@ __all__ = [
 ]
 
 
-#: Default strength of :func:`smooth_track` for video: the ratio of dlib's
-#: frame-to-frame jitter variance (σ ≈ 0.4–0.55 px per coordinate, measured
-#: from the innovations z_t - z_{t-1} - m_t on the real clips) to the
-#: Lucas–Kanade error variance (≈ 0.16 px rms, measured on real frames moved
-#: by known smooth warps), which comes out at 7–12.
+#: Default strength of :func:`smooth_track` for video: about the ratio of
+#: dlib's jitter variance (0.17-0.30 px² per coordinate, from the innovations
+#: z_t - z_{t-1} - m_t on the real clips) to the Lucas–Kanade error variance
+#: (0.021-0.033 px², robust and plain estimates, measured on real frames moved
+#: by known smooth warps): 5-14.
 DEFAULT_SMOOTH = 10.0
 
 
