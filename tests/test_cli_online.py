@@ -191,4 +191,24 @@ def test_animate_bad_parameters(model_file, short_track, tmp_path, capsys):
     assert_one_line_error(code, err, "--lambda must not be negative")
     code, _, err = run(capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.gif")
     assert_one_line_error(code, err, "must end in .mp4")
+    code, _, err = run(
+        capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.mp4", "--smooth", "4"
+    )
+    assert_one_line_error(code, err, "--smooth applies to dlib's tracking of a driving video")
+    assert not (tmp_path / "a.mp4").exists()
+
+
+def test_animate_bad_smoothing_fails_before_tracking(model_file, short_clip, tmp_path, capsys):
+    code, _, err = run(
+        capsys,
+        "animate",
+        model_file,
+        "--drive",
+        short_clip,
+        "-o",
+        tmp_path / "a.mp4",
+        "--smooth",
+        "-1",
+    )
+    assert_one_line_error(code, err, "--smooth must be a number >= 0")  # no progress bar either
     assert not (tmp_path / "a.mp4").exists()

@@ -447,9 +447,9 @@ def _drive_points(args: argparse.Namespace, model):
             )
     else:
         source = open_source(drive)
+        smooth = _smooth_strength(args, source)
         points, found = track_frames(
-            _progress(args.quiet)(source.iter_frames(), "track", len(source)),
-            smooth=_smooth_strength(args, source),
+            _progress(args.quiet)(source.iter_frames(), "track", len(source)), smooth=smooth
         )
         fps, names = source.fps, source.names
         own = _same_file(str(source.path), model.source)
