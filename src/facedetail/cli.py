@@ -132,10 +132,12 @@ def cmd_track(args: argparse.Namespace) -> int:
     else:
         _write_points_text(out, track)
     dt = time.perf_counter() - t0
+    smooth = _smooth_strength(args, source)
     print(
         f"{out}: {len(track.found)} frames, {int(track.found.sum())} with a face, "
-        f"{track.n_points} points each, tracked in {dt:.1f} s "
-        f"({len(track.found) / dt:.0f} frames/s)"
+        f"{track.n_points} points each"
+        + (f", stabilized along optical flow (--smooth {smooth:g})" if smooth else "")
+        + f"; tracked in {dt:.1f} s ({len(track.found) / dt:.0f} frames/s)"
     )
     return 0
 
