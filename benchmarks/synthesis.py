@@ -54,7 +54,7 @@ def time_modes(model, points, frames_idx, warp_step):
     out = {}
     for mode in MODES:
         stages = {"weights": [], "select": [], "canvas": [], "render": [], "total": []}
-        whole = mode == "blend"
+        whole = synth.whole_face(mode)
         for k, i in enumerate([frames_idx[0], *frames_idx]):
             t0 = time.perf_counter()
             target = synth.canvas_points(points[i])

@@ -233,8 +233,9 @@ def animate(
     ndarray, shape (frame H, frame W, 3), uint8
     """
     targets = np.stack([synth.canvas_points(p) for p in points])
-    whole = mode in ("blend", "nearest")
-    weights = temporal_weights(synth, targets, lam, whole_face=whole, progress=progress)
+    weights = temporal_weights(
+        synth, targets, lam, whole_face=synth.whole_face(mode), progress=progress
+    )
     selections = [
         synth.select(synth.mode_weights(w, mode), synth.selection_mode(mode)) for w in weights
     ]

@@ -77,7 +77,6 @@ __all__ = [
 ]
 
 MODES = ("enhance", "stats", "auto", "matched", "regional_blend", "blend", "nearest")
-_WHOLE_FACE = ("blend", "nearest")
 
 
 class ClampWarning(UserWarning):
@@ -459,6 +458,7 @@ class Synthesizer:
         self.paste_alpha = np.clip(edge / ramp, 0.0, 1.0)
         self.neutral_rgb = np.ascontiguousarray(np.clip(ycc_to_rgb(model.images[0]), 0, 1))
         self.border = border_lines(canvas)
+        self._reference_lines = warp_lines(model.segments, model.reference, self.border)
         self.cache_mb = cache_mb
         self.max_gain = max_gain
         self._enhance_cache: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
@@ -773,7 +773,7 @@ class Synthesizer:
         )
         src = field_map(
             warp_lines(m.segments, target, self.border),
-            warp_lines(m.segments, m.reference, self.border),
+            self._reference_lines,
             m.canvas_shape,
             *m.config.warp,
             step=self.warp_step,
@@ -803,11 +803,16 @@ class Synthesizer:
             The weights and choices used.
         """
         target = self.canvas_points(points)
-        weights, residual = self.weights(target, whole_face=mode in _WHOLE_FACE)
+        weights, residual = self.weights(target, whole_face=self.whole_face(mode))
         self.check_span(residual, target)
         sel = self.select(self.mode_weights(weights, mode), self.selection_mode(mode))
         sel.residual = residual
         return self.render(self.canvas(sel), target), sel
+
+    @staticmethod
+    def whole_face(mode: str) -> bool:
+        """Whether a mode uses one weight vector for the whole face (``blend``, ``nearest``)."""
+        return mode in ("blend", "nearest")
 
     @staticmethod
     def mode_weights(weights: np.ndarray, mode: str) -> np.ndarray:
