@@ -42,6 +42,13 @@ __all__ = [
 #: by known smooth warps): 5-14.
 DEFAULT_SMOOTH = 10.0
 
+# Pyramidal Lucas–Kanade: 21x21 windows over 4 levels, at most 30 iterations of 0.01 px.
+_LUCAS_KANADE = {
+    "winSize": (21, 21),
+    "maxLevel": 3,
+    "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
+}
+
 
 class LandmarkTracker:
     """dlib 68-point landmark detector for single RGB frames.
@@ -209,14 +216,9 @@ def landmark_flow(
     ok : ndarray of bool, shape (P,)
         Whether the forward and the backward flow agree within ``max_error``.
     """
-    lk = {
-        "winSize": (21, 21),
-        "maxLevel": 3,
-        "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
-    }
     p0 = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 1, 2)
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(previous, current, p0, None, **lk)
-    back, st2, _ = cv2.calcOpticalFlowPyrLK(current, previous, p1, None, **lk)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(previous, current, p0, None, **_LUCAS_KANADE)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(current, previous, p1, None, **_LUCAS_KANADE)
     error = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
     ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (error <= max_error)
     motion = np.where(ok[:, None], (p1 - p0).reshape(-1, 2), 0.0).astype(np.float64)
@@ -228,7 +230,7 @@ def smooth_track(
     found: np.ndarray,
     motion: np.ndarray,
     motion_ok: np.ndarray,
-    strength: float = 4.0,
+    strength: float = DEFAULT_SMOOTH,
 ) -> np.ndarray:
     """Landmark paths that stay near the detections and move as the image does.
 
@@ -252,7 +254,7 @@ def smooth_track(
         Whether ``motion[t]`` was measured reliably.
     strength : float
         Weight of the motion term (the ratio of detector to flow noise
-        variance); 0 returns the detections.
+        variance, :data:`DEFAULT_SMOOTH` by default); 0 returns the detections.
 
     Returns
     -------
