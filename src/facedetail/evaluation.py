@@ -47,8 +47,10 @@ from .statistics import tile_sigma
 from .synthesis import Synthesizer
 
 __all__ = [
+    "ERROR_METRICS",
     "EVAL_MODES",
     "METRICS",
+    "RATIO_METRICS",
     "Evaluator",
     "held_out_frames",
     "pose_normalized",
@@ -67,6 +69,9 @@ EVAL_MODES = (
     "warp_only",
 )
 METRICS = ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error", "flicker")
+#: Ratios to reality (best at 1.0) and errors (best at 0); the other metrics are best highest.
+RATIO_METRICS = ("detail", "sharpness", "flicker")
+ERROR_METRICS = ("sigma_error",)
 Progress = Callable[[Iterable, str], Iterable]
 
 
@@ -231,11 +236,11 @@ def worst_index(values: Sequence[float], metric: str) -> int:
     """Index of the worst value: lowest fidelity or correlation, the ratio farthest
     from 1 (detail, sharpness, flicker) or the largest error."""
     v = np.asarray(values, dtype=np.float64)
-    if metric in ("ssim", "psnr", "detail_corr"):
-        return int(np.argmin(v))
-    if metric in ("detail", "sharpness", "flicker"):
+    if metric in RATIO_METRICS:
         return int(np.argmax(np.abs(np.log(np.maximum(v, 1e-12)))))
-    return int(np.argmax(v))
+    if metric in ERROR_METRICS:
+        return int(np.argmax(v))
+    return int(np.argmin(v))
 
 
 def summarize(values: Sequence[float], metric: str) -> dict[str, float]:

@@ -10,13 +10,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .evaluation import ERROR_METRICS, METRICS, RATIO_METRICS
 from .figures import save_figure
 from .io import atomic_path
 
 __all__ = ["side_by_side", "write_report"]
-
-_LOWER_IS_BETTER = {"sigma_error"}
-_NEAR_ONE = {"detail", "sharpness", "flicker"}
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
@@ -67,9 +65,9 @@ def _fmt(metric: str, value: float) -> str:
 
 
 def _best(metric: str, values: dict[str, float]) -> str:
-    if metric in _NEAR_ONE:
+    if metric in RATIO_METRICS:
         return min(values, key=lambda m: abs(np.log(max(values[m], 1e-12))))
-    if metric in _LOWER_IS_BETTER:
+    if metric in ERROR_METRICS:
         return min(values, key=values.get)
     return max(values, key=values.get)
 
@@ -95,10 +93,8 @@ def write_report(
             iio.imwrite(tmp, img, extension=".png")
         written.append(out / name)
 
-    metrics = [
-        m
-        for m in ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error")
-        if any(m in per_frame[mode] for mode in per_frame)
+    metrics = [  # per frame: every metric but flicker, which is one number per clip
+        m for m in METRICS if any(m in per_frame[mode] for mode in per_frame)
     ]
     fig, axes = plt.subplots(2, 3, figsize=(15, 7.5))
     frames = report["frames"]
@@ -108,7 +104,7 @@ def write_report(
                 ax.plot(frames, values[metric], ".-", ms=3, lw=0.8, label=mode)
         ax.set_title(metric)
         ax.set_xlabel("frame")
-        if metric in _NEAR_ONE:
+        if metric in RATIO_METRICS:
             ax.axhline(1.0, color="k", lw=0.6, ls=":")
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(
@@ -173,11 +169,7 @@ _WHY = (
 def report_markdown(report: dict, pictures: Sequence[str]) -> str:
     """report.md from the summary in report.json."""
     modes = report["modes"]
-    cols = [
-        m
-        for m in ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error", "flicker")
-        if any(m in modes[k] for k in modes)
-    ]
+    cols = [m for m in METRICS if any(m in modes[k] for k in modes)]
     lines = [
         f"# Evaluation of `{report['clip']}`",
         "",
