@@ -198,6 +198,22 @@ def test_animate_bad_parameters(model_file, short_track, tmp_path, capsys):
     assert not (tmp_path / "a.mp4").exists()
 
 
+@pytest.mark.parametrize(
+    "argv,pattern",
+    [
+        (["--hold", "0"], "--hold must be at least 1 and --fade not negative"),
+        (["--fade", "-1"], "--hold must be at least 1 and --fade not negative"),
+        (["--lambda", "-1"], "--lambda must not be negative"),
+    ],
+)
+def test_evaluate_checks_the_flicker_animation_options_first(
+    short_clip, tmp_path, capsys, argv, pattern
+):
+    code, _, err = run(capsys, "evaluate", short_clip, "-o", tmp_path / "ev", *argv)
+    assert_one_line_error(code, err, pattern)
+    assert not (tmp_path / "ev").exists()
+
+
 def test_animate_bad_smoothing_fails_before_tracking(model_file, short_clip, tmp_path, capsys):
     code, _, err = run(
         capsys,

@@ -473,6 +473,14 @@ def _same_file(a: str, b: str) -> bool:
         return False
 
 
+def _check_animation_options(args: argparse.Namespace) -> None:
+    """--lambda, --hold and --fade (animate's, and evaluate's for the flicker animation)."""
+    if args.lam < 0:
+        raise InputError(f"--lambda must not be negative, got {args.lam}")
+    if args.hold < 1 or args.fade < 0:
+        raise InputError("--hold must be at least 1 and --fade not negative")
+
+
 def cmd_animate(args: argparse.Namespace) -> int:
     from .animation import animate, retarget
     from .io import atomic_path, write_video
@@ -481,10 +489,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.suffix.lower() not in (".mp4", ".mov", ".mkv"):
         raise InputError(f"{out}: the output video must end in .mp4, .mov or .mkv")
-    if args.lam < 0:
-        raise InputError(f"--lambda must not be negative, got {args.lam}")
-    if args.hold < 1 or args.fade < 0:
-        raise InputError("--hold must be at least 1 and --fade not negative")
+    _check_animation_options(args)
     model = load_model(args.model)
     points, fps, own = _drive_points(args, model)
     do_retarget = {"yes": True, "no": False, "auto": not own}[args.retarget]
@@ -520,7 +525,14 @@ def cmd_animate(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import warnings
 
-    from .evaluation import EVAL_MODES, Evaluator, held_out_frames, summarize, worst_index
+    from .evaluation import (
+        EVAL_MODES,
+        METRICS,
+        Evaluator,
+        held_out_frames,
+        summarize,
+        worst_index,
+    )
     from .io import open_source
     from .report import side_by_side, write_report
     from .synthesis import ClampWarning
@@ -533,8 +545,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         )
     if args.prototypes < 3:
         raise InputError(f"need at least 3 prototypes, got --prototypes {args.prototypes}")
-    if args.lam < 0:
-        raise InputError(f"--lambda must not be negative, got {args.lam}")
+    _check_animation_options(args)
     config = _build_config(args)
     config.validate()
     t0 = time.perf_counter()
@@ -621,17 +632,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "seconds": round(time.perf_counter() - t0, 1),
     }
     written = write_report(args.output, report, per_frame, pictures)
-    cols = ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error", "flicker")
     print(
         f"{len(frames_idx)} held-out frames of {report['clip']}, {model.n_prototypes} "
         f"prototypes, {model.n_regions} regions, {report['seconds']} s; means:"
     )
-    print(f"{'mode':<15}" + "".join(f"{c:>12}" for c in cols))
+    print(f"{'mode':<15}" + "".join(f"{c:>12}" for c in METRICS))
     for mode in modes:
         row = summary[mode]
         print(
             f"{mode:<15}"
-            + "".join(f"{row[c]['mean']:>12.3f}" if c in row else f"{'':>12}" for c in cols)
+            + "".join(f"{row[c]['mean']:>12.3f}" if c in row else f"{'':>12}" for c in METRICS)
         )
     for path in written:
         print(path)
