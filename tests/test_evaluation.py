@@ -24,7 +24,7 @@ def synthetic_setup():
 def test_a_frame_compared_with_itself_is_perfect(synthetic_setup):
     frames, points, _, ev = synthetic_setup
     posed = ev.pose_normalized(frames[30], points[30])
-    m = ev.compare(posed, posed, points[30])
+    m = ev.compare(posed, ev.truth(posed, points[30]))
     assert m["ssim"] == pytest.approx(1.0)
     assert m["detail"] == pytest.approx(1.0) and m["detail_corr"] == pytest.approx(1.0)
     assert m["sharpness"] == pytest.approx(1.0) and m["sigma_error"] == pytest.approx(0.0)
@@ -37,11 +37,9 @@ def test_warp_only_is_near_the_truth_and_enhance_keeps_more_detail_than_blend(sy
     assert held and all(min(abs(h - p) for p in model.prototype_frames) >= 3 for h in held)
     scores = {mode: [] for mode in ("warp_only", "enhance", "blend")}
     for k in held[:6]:
-        posed = ev.pose_normalized(frames[k], points[k])
+        truth = ev.truth(ev.pose_normalized(frames[k], points[k]), points[k])
         for mode in scores:
-            scores[mode].append(
-                ev.compare(ev.synthesize(mode, frames[k], points[k]), posed, points[k])
-            )
+            scores[mode].append(ev.compare(ev.synthesize(mode, frames[k], points[k]), truth))
     mean = {mode: {k: np.mean([s[k] for s in v]) for k in v[0]} for mode, v in scores.items()}
     # The ceiling: above every synthesis, detail kept (the two warps are not exact inverses,
     # which costs SSIM on this small face's one-pixel pores).

@@ -568,18 +568,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     real = source.read(frames_idx)
     points = track.points[frames_idx]
     posed = [ev.pose_normalized(f, p) for f, p in zip(real, points, strict=True)]
+    truths = [ev.truth(q, p) for q, p in zip(posed, points, strict=True)]
     per_frame: dict[str, dict[str, list[float]]] = {m: {} for m in modes}
     wrap = _progress(args.quiet)
     for k in wrap(range(len(frames_idx)), "evaluate"):
         for mode in modes:
-            values = ev.compare(ev.synthesize(mode, real[k], points[k]), posed[k], points[k])
+            values = ev.compare(ev.synthesize(mode, real[k], points[k]), truths[k])
             for metric, v in values.items():
                 per_frame[mode].setdefault(metric, []).append(v)
     summary = {
         m: {metric: summarize(v, metric) for metric, v in per_frame[m].items()} for m in modes
     }
     sweep = (
-        _auto_sweep(synth, ev, points, posed, args, per_frame["auto"]) if "auto" in modes else {}
+        _auto_sweep(synth, ev, points, truths, args, per_frame["auto"]) if "auto" in modes else {}
     )
     if not args.no_flicker:
         all_idx = [i for i in range(len(source)) if track.found[i]]
@@ -648,7 +649,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _auto_sweep(synth, ev, points, posed, args, measured: dict) -> dict:
+def _auto_sweep(synth, ev, points, truths, args, measured: dict) -> dict:
     """auto at three thresholds: the share of enhance regions and the main metrics.
 
     The share follows from the weights alone; at the threshold the main pass
@@ -663,8 +664,8 @@ def _auto_sweep(synth, ev, points, posed, args, measured: dict) -> dict:
         else:
             synth.auto_threshold = threshold
             acc = [
-                ev.compare(synth.synthesize(p, "auto")[0], q, p)
-                for p, q in zip(points, posed, strict=True)
+                ev.compare(synth.synthesize(p, "auto")[0], t)
+                for p, t in zip(points, truths, strict=True)
             ]
             means = {m: float(np.mean([a[m] for a in acc])) for m in keys}
         sweep[f"{threshold:g}"] = {

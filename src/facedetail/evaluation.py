@@ -52,6 +52,7 @@ __all__ = [
     "METRICS",
     "RATIO_METRICS",
     "Evaluator",
+    "Truth",
     "held_out_frames",
     "pose_normalized",
     "summarize",
@@ -121,6 +122,42 @@ def _band_masks(mask: np.ndarray, shapes: Sequence[tuple[int, int]]) -> list[np.
     return out
 
 
+def _gradient(y: np.ndarray) -> np.ndarray:
+    return np.hypot(cv2.Sobel(y, cv2.CV_64F, 1, 0), cv2.Sobel(y, cv2.CV_64F, 0, 1))
+
+
+@dataclass
+class Truth:
+    """A real frame's side of the metrics (:meth:`Evaluator.truth`).
+
+    Attributes
+    ----------
+    luma : ndarray, shape (H, W)
+        Luminance of the canvas crop.
+    mask : ndarray of bool, shape (H, W)
+        The face mask of the frame's own geometry.
+    bands, band_masks : list of ndarray
+        High pyramid bands and the mask at each band's resolution.
+    energy : float
+        Energy of the high bands inside the masks.
+    gradient : float
+        Mean gradient magnitude inside the mask.
+    tiles : ndarray of int
+        Face tiles of the mask.
+    sigma : ndarray, shape (F, n_tiles)
+        Per-tile σ of every high band on those tiles.
+    """
+
+    luma: np.ndarray
+    mask: np.ndarray
+    bands: list[np.ndarray]
+    band_masks: list[np.ndarray]
+    energy: float
+    gradient: float
+    tiles: np.ndarray
+    sigma: np.ndarray
+
+
 @dataclass
 class Evaluator:
     """Compares synthesized frames with real ones for one actor model."""
@@ -163,36 +200,55 @@ class Evaluator:
     def _luma(self, frame: np.ndarray) -> np.ndarray:
         return rgb_to_ycc(frame[self.crop].astype(np.float32) / 255.0)[..., 0].astype(np.float64)
 
-    def compare(
-        self, synthesized: np.ndarray, real_posed: np.ndarray, points: np.ndarray
-    ) -> dict[str, float]:
-        """Metrics of one synthesized frame against the pose-normalized real frame."""
-        from skimage.metrics import structural_similarity
+    def truth(self, real_posed: np.ndarray, points: np.ndarray) -> Truth:
+        """The real frame's side of every metric, computed once for all modes.
 
+        Parameters
+        ----------
+        real_posed : ndarray, shape (H, W, 3), uint8
+            The real frame in the neutral's head position (:meth:`pose_normalized`).
+        points : ndarray, shape (n_points, 2)
+            Its control points (frame coordinates).
+        """
         target = self.synth.canvas_points(points)
         mask = face_mask(self.model.canvas_shape, self.model.scheme, target)
-        ys, yr = self._luma(synthesized), self._luma(real_posed)
-        _, ssim_map = structural_similarity(yr, ys, data_range=1.0, full=True)
-        mse = float(((ys - yr)[mask] ** 2).mean())
-        bs = self.pyramid.decompose(ys)[:-1]
-        br = self.pyramid.decompose(yr)[:-1]
+        luma = self._luma(real_posed)
+        bands = self.pyramid.decompose(luma)[:-1]
         masks = _band_masks(mask, self.pyramid.band_shapes[:-1])
-        es = sum(float((b[m] ** 2).sum()) for b, m in zip(bs, masks, strict=True))
-        er = sum(float((b[m] ** 2).sum()) for b, m in zip(br, masks, strict=True))
-        cross = sum(float((s[m] * r[m]).sum()) for s, r, m in zip(bs, br, masks, strict=True))
-        gs = np.hypot(cv2.Sobel(ys, cv2.CV_64F, 1, 0), cv2.Sobel(ys, cv2.CV_64F, 0, 1))
-        gr = np.hypot(cv2.Sobel(yr, cv2.CV_64F, 1, 0), cv2.Sobel(yr, cv2.CV_64F, 0, 1))
         grid = self.model.config.grid
         tiles = face_tiles(mask, grid, 1.0)
-        ss = tile_sigma(bs, ys.shape, grid)[:, tiles]
-        sr = tile_sigma(br, yr.shape, grid)[:, tiles]
+        return Truth(
+            luma=luma,
+            mask=mask,
+            bands=bands,
+            band_masks=masks,
+            energy=sum(float((b[m] ** 2).sum()) for b, m in zip(bands, masks, strict=True)),
+            gradient=float(_gradient(luma)[mask].mean()),
+            tiles=tiles,
+            sigma=tile_sigma(bands, luma.shape, grid)[:, tiles],
+        )
+
+    def compare(self, synthesized: np.ndarray, truth: Truth) -> dict[str, float]:
+        """Metrics of one synthesized frame against the real frame (:meth:`truth`)."""
+        from skimage.metrics import structural_similarity
+
+        t = truth
+        ys = self._luma(synthesized)
+        _, ssim_map = structural_similarity(t.luma, ys, data_range=1.0, full=True)
+        mse = float(((ys - t.luma)[t.mask] ** 2).mean())
+        bs = self.pyramid.decompose(ys)[:-1]
+        es = sum(float((b[m] ** 2).sum()) for b, m in zip(bs, t.band_masks, strict=True))
+        cross = sum(
+            float((s[m] * r[m]).sum()) for s, r, m in zip(bs, t.bands, t.band_masks, strict=True)
+        )
+        ss = tile_sigma(bs, ys.shape, self.model.config.grid)[:, t.tiles]
         return {
-            "ssim": float(ssim_map[mask].mean()),
+            "ssim": float(ssim_map[t.mask].mean()),
             "psnr": float(10 * np.log10(1.0 / max(mse, 1e-12))),
-            "detail": es / max(er, 1e-12),
-            "detail_corr": cross / max(np.sqrt(es * er), 1e-12),
-            "sharpness": float(gs[mask].mean() / max(gr[mask].mean(), 1e-12)),
-            "sigma_error": float(np.abs(ss - sr).sum() / max(sr.sum(), 1e-12)),
+            "detail": es / max(t.energy, 1e-12),
+            "detail_corr": cross / max(np.sqrt(es * t.energy), 1e-12),
+            "sharpness": float(_gradient(ys)[t.mask].mean() / max(t.gradient, 1e-12)),
+            "sigma_error": float(np.abs(ss - t.sigma).sum() / max(t.sigma.sum(), 1e-12)),
         }
 
     def high_pass(self, frame: np.ndarray) -> np.ndarray:
