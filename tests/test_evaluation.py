@@ -51,7 +51,7 @@ def test_warp_only_is_near_the_truth_and_enhance_keeps_more_detail_than_blend(sy
 def test_flicker_of_the_truth_is_one(synthetic_setup):
     frames, points, _, ev = synthetic_setup
     posed = [ev.pose_normalized(f, p) for f, p in zip(frames[:8], points[:8], strict=True)]
-    assert ev.flicker(iter(posed), posed) == pytest.approx(1.0)
+    assert ev.flicker(iter(posed), ev.high_band_change(posed)) == pytest.approx(1.0)
 
 
 def test_regions_separate_what_moves_independently(synthetic_setup):

@@ -586,10 +586,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         all_idx = [i for i in range(len(source)) if track.found[i]]
         clip = source.read(all_idx)
         clip_points = track.points[all_idx]
-        clip_posed = [ev.pose_normalized(f, p) for f, p in zip(clip, clip_points, strict=True)]
+        real_change = ev.high_band_change(
+            ev.pose_normalized(f, p) for f, p in zip(clip, clip_points, strict=True)
+        )
         for mode in wrap(modes, "flicker"):
             frames = ev.animation(mode, clip, clip_points, args.lam, args.hold, args.fade)
-            value = ev.flicker(frames, clip_posed)
+            value = ev.flicker(frames, real_change)
             summary[mode]["flicker"] = {"mean": value, "median": value, "worst": value}
     # Side-by-sides of the median and the worst frame by SSIM (of auto, or the first mode).
     rank = np.array(per_frame["auto" if "auto" in modes else modes[0]]["ssim"])

@@ -258,20 +258,21 @@ class Evaluator:
         low = self.pyramid.collapse([None] * (self.pyramid.n_bands - 1) + [bands[-1]])
         return y - low
 
-    def flicker(self, frames: Iterable[np.ndarray], real: Sequence[np.ndarray]) -> float:
-        """Frame-to-frame change of the high bands, ``frames`` over ``real``."""
+    def high_band_change(self, frames: Iterable[np.ndarray]) -> float:
+        """Mean absolute frame-to-frame change of the high bands inside the face mask."""
         mask = self.model.face_mask
-        changes = []
-        for clip in (frames, real):
-            previous, total, count = None, 0.0, 0
-            for frame in clip:
-                hp = self.high_pass(frame)
-                if previous is not None:
-                    total += float(np.abs(hp - previous)[mask].mean())
-                    count += 1
-                previous = hp
-            changes.append(total / max(count, 1))
-        return changes[0] / max(changes[1], 1e-12)
+        previous, total, count = None, 0.0, 0
+        for frame in frames:
+            hp = self.high_pass(frame)
+            if previous is not None:
+                total += float(np.abs(hp - previous)[mask].mean())
+                count += 1
+            previous = hp
+        return total / max(count, 1)
+
+    def flicker(self, frames: Iterable[np.ndarray], real_change: float) -> float:
+        """``frames``' high-band change over the real clip's (:meth:`high_band_change`)."""
+        return self.high_band_change(frames) / max(real_change, 1e-12)
 
     def animation(
         self,
