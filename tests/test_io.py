@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from facedetail._errors import InputError
+from facedetail.errors import InputError
 from facedetail.io import Track, atomic_path, open_source, read_track, write_track
 
 

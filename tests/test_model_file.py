@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from facedetail import ActorModel, load_model, save_model
-from facedetail._errors import InputError
+from facedetail.errors import InputError
 from facedetail.model_file import FORMAT_VERSION
 
 

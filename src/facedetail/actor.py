@@ -8,7 +8,6 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ._errors import InputError
 from .alignment import (
     TONE_METHODS,
     align_prototypes,
@@ -18,6 +17,7 @@ from .alignment import (
     rgb_to_ycc,
     skin_mask,
 )
+from .errors import InputError
 from .landmarks import PointScheme
 from .prototypes import expression_distances, normalized_shapes
 from .pyramid import SteerablePyramid

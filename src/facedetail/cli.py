@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from ._errors import InputError
+from .errors import InputError
 
 __all__ = ["main"]
 

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._errors import InputError
+from .errors import InputError
 
 __all__ = [
     "FrameSource",

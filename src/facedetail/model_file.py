@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from ._errors import InputError
 from .actor import ActorModel, BuildConfig
+from .errors import InputError
 from .io import atomic_path
 from .landmarks import PointScheme
 

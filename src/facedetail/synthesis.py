@@ -64,6 +64,7 @@ from .alignment import (
     warp_lines,
     ycc_to_rgb,
 )
+from .errors import ClampWarning
 from .regions import tile_edges
 from .statistics import tile_sigma
 
@@ -77,10 +78,6 @@ __all__ = [
 ]
 
 MODES = ("enhance", "stats", "auto", "matched", "regional_blend", "blend", "nearest")
-
-
-class ClampWarning(UserWarning):
-    """Target points lie outside what the prototypes span: the weights were clamped."""
 
 
 def simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
