@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, Delaunay
 
-__all__ = ["PointScheme", "scheme_for"]
+__all__ = ["SCHEME_NAMES", "PointScheme", "scheme_for"]
 
 _DLIB_CHAINS: tuple[tuple[int, ...], ...] = (
     tuple(range(0, 17)),  # jaw
@@ -35,6 +35,24 @@ _DLIB_CHAINS: tuple[tuple[int, ...], ...] = (
     (*range(60, 68), 60),  # inner lips
 )
 _DLIB_STABLE: tuple[int, ...] = (27, 28, 29, 30, 31, 33, 35, 36, 39, 42, 45)
+#: Named index groups of the iBUG 68-point layout ("right" is the subject's right,
+#: the image's left).  Front ends (figures, zooms, the studio's group drag) use these
+#: names instead of literal index ranges.
+_DLIB_GROUPS: dict[str, tuple[int, ...]] = {
+    "jaw": tuple(range(0, 17)),
+    "right_brow": tuple(range(17, 22)),
+    "left_brow": tuple(range(22, 27)),
+    "brows": tuple(range(17, 27)),
+    "nose": tuple(range(27, 36)),
+    "right_eye": tuple(range(36, 42)),
+    "left_eye": tuple(range(42, 48)),
+    "eyes": tuple(range(36, 48)),
+    "outer_lips": tuple(range(48, 60)),
+    "inner_lips": tuple(range(60, 68)),
+    "mouth": tuple(range(48, 68)),
+}
+#: dlib68's upper and lower inner-lip midpoints (the mouth opening is their distance).
+_DLIB_LIP_GAP = (62, 66)
 # Forehead points as (along the eye line, up) in units of the eye distance,
 # from the image-right temple to the image-left temple.
 _FOREHEAD = np.array(
@@ -48,6 +66,39 @@ _FOREHEAD = np.array(
         (-1.05, 0.55),
     ]
 )
+#: A marker set's face outline is its convex hull, enlarged by this factor about its centre
+#: (markers sit on the skin, not at its edge).
+_HULL_GROWTH = 1.08
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """What a named point layout knows beyond its count (None: derive from the points)."""
+
+    n_points: int
+    stable: tuple[int, ...]
+    groups: dict[str, tuple[int, ...]]
+    chains: tuple[tuple[int, ...], ...] | None  # warp line chains (None: Delaunay edges)
+    forehead: np.ndarray | None  # derived forehead points (None: no derived points)
+    outline: tuple[int, ...] | None  # face outline before the derived points (None: hull)
+    inner: tuple[str, ...]  # groups that are not skin (eyes, mouth opening)
+    lip_gap: tuple[int, int] | None
+
+
+_LAYOUTS: dict[str, _Layout] = {
+    "dlib68": _Layout(
+        n_points=68,
+        stable=_DLIB_STABLE,
+        groups=_DLIB_GROUPS,
+        chains=_DLIB_CHAINS,
+        forehead=_FOREHEAD,
+        outline=tuple(range(17)),
+        inner=("right_eye", "left_eye", "inner_lips"),
+        lip_gap=_DLIB_LIP_GAP,
+    ),
+}
+#: The known scheme names: the named layouts, and "markers" for any other point set.
+SCHEME_NAMES: tuple[str, ...] = (*_LAYOUTS, "markers")
 
 
 @dataclass(frozen=True)
@@ -62,6 +113,12 @@ class PointScheme:
         Control points per frame, as tracked or read from a file.
     stable : tuple of int
         Indices of the points that the head-pose similarity is fitted on.
+
+    Examples
+    --------
+    >>> scheme = scheme_for(68)
+    >>> scheme.name, scheme.groups["mouth"][:3]
+    ('dlib68', (48, 49, 50))
     """
 
     name: str
@@ -69,9 +126,26 @@ class PointScheme:
     stable: tuple[int, ...]
 
     @property
+    def _layout(self) -> _Layout | None:
+        return _LAYOUTS.get(self.name)
+
+    @property
+    def groups(self) -> dict[str, tuple[int, ...]]:
+        """Named index groups (jaw, brows, eyes, nose, mouth, ...); ``{"all": ...}`` for markers."""
+        layout = self._layout
+        return dict(layout.groups) if layout else {"all": tuple(range(self.n_points))}
+
+    def group(self, name: str) -> tuple[int, ...]:
+        """The indices of a named group, or all points when the scheme has no such group."""
+        return self.groups.get(name, tuple(range(self.n_points)))
+
+    @property
     def n_extended(self) -> int:
         """Points per frame after :meth:`extend` (forehead points added)."""
-        return self.n_points + (len(_FOREHEAD) if self.name == "dlib68" else 0)
+        layout = self._layout
+        return self.n_points + (
+            len(layout.forehead) if layout and layout.forehead is not None else 0
+        )
 
     def extend(self, points: np.ndarray) -> np.ndarray:
         """Add the derived points (the forehead, for ``dlib68``).
@@ -85,17 +159,18 @@ class PointScheme:
         ndarray, shape (..., n_extended, 2)
         """
         points = np.asarray(points, dtype=np.float64)
-        if self.name != "dlib68":
+        layout = self._layout
+        if layout is None or layout.forehead is None:
             return points
-        right = points[..., 36:42, :].mean(axis=-2)
-        left = points[..., 42:48, :].mean(axis=-2)
+        right = points[..., list(layout.groups["right_eye"]), :].mean(axis=-2)
+        left = points[..., list(layout.groups["left_eye"]), :].mean(axis=-2)
         mid = (left + right) / 2.0
         along = left - right
         up = np.stack([along[..., 1], -along[..., 0]], axis=-1)
         forehead = (
             mid[..., None, :]
-            + _FOREHEAD[:, 0, None] * along[..., None, :]
-            + _FOREHEAD[:, 1, None] * up[..., None, :]
+            + layout.forehead[:, 0, None] * along[..., None, :]
+            + layout.forehead[:, 1, None] * up[..., None, :]
         )
         return np.concatenate([points, forehead], axis=-2)
 
@@ -111,11 +186,13 @@ class PointScheme:
         -------
         ndarray of int, shape (L, 2)
         """
-        if self.name == "dlib68":
-            pairs = [(c[i], c[i + 1]) for c in _DLIB_CHAINS for i in range(len(c) - 1)]
+        layout = self._layout
+        if layout is not None and layout.chains is not None:
+            pairs = [(c[i], c[i + 1]) for c in layout.chains for i in range(len(c) - 1)]
             f = list(range(self.n_points, self.n_extended))
-            pairs += [(f[i], f[i + 1]) for i in range(len(f) - 1)]
-            pairs += [(16, f[0]), (f[-1], 0)]
+            if f and layout.outline:
+                pairs += [(f[i], f[i + 1]) for i in range(len(f) - 1)]
+                pairs += [(layout.outline[-1], f[0]), (f[-1], layout.outline[0])]
             return np.array(pairs, dtype=np.int64)
         tri = Delaunay(np.asarray(reference, dtype=np.float64))
         edges = set()
@@ -138,17 +215,28 @@ class PointScheme:
             Polygon vertices in order.
         """
         points = np.asarray(points, dtype=np.float64)
-        if self.name == "dlib68":
-            return np.concatenate([points[:17], points[self.n_points :]])
+        layout = self._layout
+        if layout is not None and layout.outline is not None:
+            return np.concatenate([points[list(layout.outline)], points[self.n_points :]])
         hull = points[ConvexHull(points).vertices]
         centre = hull.mean(axis=0)
-        return centre + (hull - centre) * 1.08
+        return centre + (hull - centre) * _HULL_GROWTH
 
     def inner_features(self, points: np.ndarray) -> list[np.ndarray]:
-        """Polygons of the eyes and the mouth opening (not skin), ``dlib68`` only."""
-        if self.name != "dlib68":
+        """Polygons of the eyes and the mouth opening (not skin); none for markers."""
+        layout = self._layout
+        if layout is None:
             return []
-        return [points[36:42], points[42:48], points[60:68]]
+        return [points[list(layout.groups[g])] for g in layout.inner]
+
+    def mouth_opening(self, points: np.ndarray) -> np.ndarray:
+        """Distance between the inner lips' midpoints, px (..., ); NaN without a lip layout."""
+        points = np.asarray(points, dtype=np.float64)
+        layout = self._layout
+        if layout is None or layout.lip_gap is None:
+            return np.full(points.shape[:-2], np.nan)
+        top, bottom = layout.lip_gap
+        return np.linalg.norm(points[..., bottom, :] - points[..., top, :], axis=-1)
 
 
 def scheme_for(n_points: int, stable: tuple[int, ...] | None = None) -> PointScheme:
@@ -168,8 +256,10 @@ def scheme_for(n_points: int, stable: tuple[int, ...] | None = None) -> PointSch
     """
     if n_points < 3:
         raise ValueError(f"need at least 3 control points per frame, got {n_points}")
-    if n_points == 68 and stable is None:
-        return PointScheme("dlib68", 68, _DLIB_STABLE)
+    if stable is None:
+        for name, layout in _LAYOUTS.items():
+            if layout.n_points == n_points:
+                return PointScheme(name, n_points, layout.stable)
     if stable is None:
         stable = tuple(range(n_points))
     stable = tuple(int(i) for i in stable)

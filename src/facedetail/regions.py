@@ -130,7 +130,7 @@ def tile_correlation(motion: np.ndarray, mode: str = "stacked") -> np.ndarray:
     return (_pearson(centred[..., 0]) + _pearson(centred[..., 1])) / 2.0
 
 
-def ncut_embedding(corr: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def ncut_embedding(corr: np.ndarray, k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Leading eigenpairs of the normalized affinity of eq 3 weights.
 
     Parameters
@@ -138,6 +138,9 @@ def ncut_embedding(corr: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     corr : ndarray, shape (T, T)
     k : int
         Number of eigenpairs.
+    seed : int
+        Seed of the Lanczos start vector (ARPACK's own default start is random,
+        which would make the eigenvectors' signs, and so k-means, run-dependent).
 
     Returns
     -------
@@ -152,7 +155,7 @@ def ncut_embedding(corr: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     inv = 1.0 / np.sqrt(d)
     affinity = weights * inv[:, None] * inv[None, :]
     k = min(k, len(corr) - 1)
-    v0 = np.random.default_rng(0).random(len(corr))
+    v0 = np.random.default_rng(seed).random(len(corr))
     values, vectors = eigsh(affinity, k=k, which="LA", v0=v0)
     order = np.argsort(values)[::-1]
     return values[order], vectors[:, order]
@@ -275,7 +278,8 @@ def segment_regions(
     min_regions, max_regions : int
         The candidate region counts.
     seed : int
-        Seed of k-means (the result is deterministic).
+        Seed of the eigen-solver's start vector and of k-means (the result is
+        deterministic for a given seed).
     progress : callable, optional
         ``progress(iterable, description)`` wrapping the loop over region counts.
 
@@ -290,7 +294,7 @@ def segment_regions(
         raise ValueError("the face covers fewer than 2 tiles")
     max_regions = max(min(max_regions, n_tiles - 1), 1)
     min_regions = min(max(min_regions, 1), max_regions)
-    values, vectors = ncut_embedding(corr, max_regions + 1)
+    values, vectors = ncut_embedding(corr, max_regions + 1, seed)
     best = None
     candidates, scores, cors = [], [], []
     counts = range(min_regions, max_regions + 1)
