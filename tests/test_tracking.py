@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from facedetail.tracking import (
-    LandmarkTracker,
+    DlibTracker,
     interpolate_missing,
     landmark_flow,
     smooth_track,
@@ -29,12 +29,12 @@ def test_non_contiguous_frames_give_the_same_points(man_mouth_frames):
     wide[:, ::2] = frame
     view = wide[:, ::2]  # the same pixels, not C-contiguous (like decoded video frames)
     assert not view.flags["C_CONTIGUOUS"]
-    tracker = LandmarkTracker()
+    tracker = DlibTracker()
     np.testing.assert_array_equal(tracker(frame), tracker(view))
 
 
 def test_no_face_in_a_blank_frame():
-    assert LandmarkTracker()(np.full((240, 320, 3), 128, np.uint8)) is None
+    assert DlibTracker()(np.full((240, 320, 3), 128, np.uint8)) is None
 
 
 def test_interpolation_fills_missing_frames():
@@ -120,3 +120,88 @@ def test_tracking_with_smoothing_is_deterministic_and_stays_near_dlib(man_mouth_
     change = np.linalg.norm(smoothed - raw, axis=-1)
     assert 0.05 < np.median(change) < 2.0
     np.testing.assert_array_equal(track_frames(frames, smooth=4.0)[0], smoothed)
+
+
+class _Source:
+    """What align_track reads of a FrameSource."""
+
+    def __init__(self, n, size=(100, 120)):
+        self.n, self.size, self.fps, self.path = n, size, 25.0, "clip.mp4"
+
+    def __len__(self):
+        return self.n
+
+
+def _track(frames, n_points=5, frame_size=None):
+    from facedetail.io import Track
+
+    rng = np.random.default_rng(3)
+    base = rng.uniform(30, 70, (n_points, 2))
+    pts = np.stack([base + 0.2 * t for t in range(len(frames))])
+    return Track(pts, np.ones(len(frames), bool), frame_size=frame_size, frames=np.array(frames))
+
+
+def test_align_track_lays_rows_over_the_frames():
+    from facedetail.tracking import align_track
+
+    track = align_track(_track([2, 3, 5]), _Source(8), "p.csv")
+    assert track.points.shape == (8, 5, 2) and track.found.tolist() == [
+        False, False, True, True, False, True, False, False
+    ]  # fmt: skip
+    assert track.fps == 25.0 and track.frame_size == (100, 120)
+
+
+@pytest.mark.parametrize(
+    "frames,size,pattern",
+    [
+        ([-1, 3, 50], None, "p.csv: frame -1 is out of range"),  # the first bad one, not the max
+        ([0, 1, 2], (480, 480), r"points are for 480x480 frames, clip.mp4 has 120x100"),
+    ],
+)
+def test_align_track_refuses_a_file_for_another_clip(frames, size, pattern):
+    from facedetail.errors import InputError
+    from facedetail.tracking import align_track
+
+    with pytest.raises(InputError, match=pattern):
+        align_track(_track(frames, frame_size=size), _Source(8), "p.csv")
+
+
+def test_align_track_refuses_points_outside_the_frame_and_wild_points():
+    from facedetail.errors import InputError
+    from facedetail.tracking import align_track
+
+    track = _track(range(6))
+    track.points[4, 2] = (500.0, 20.0)
+    with pytest.raises(InputError, match=r"point 2 of frame 4 at \(500.0, 20.0\) lies outside"):
+        align_track(track, _Source(8), "p.csv")
+    track = _track(range(6))
+    track.points[3, 1] += (25.0, -20.0)  # one frame, far from its path, then back
+    with pytest.raises(InputError, match=r"point 1 of frame 3 .* a wild point"):
+        align_track(track, _Source(8), "p.csv")
+    track = _track(range(6))
+    track.points[3:, 1] += (25.0, -20.0)  # a fast move that stays is motion, not a spike
+    align_track(track, _Source(8), "p.csv")
+
+
+@pytest.mark.parametrize("value", [-1.0, float("nan"), float("inf"), 1e308])
+def test_smoothing_strength_bounds(value):
+    from facedetail.errors import InputError
+    from facedetail.tracking import check_smooth
+
+    with pytest.raises(InputError, match="--smooth must be a number from 0 to 1000"):
+        check_smooth(value, "video")
+    assert check_smooth(None, "video") == 10.0 and check_smooth(None, "images") == 0.0
+
+
+def test_a_face_partly_outside_the_frame_counts_as_not_found():
+    class Half:
+        n_points, scheme_name = 3, "markers"
+
+        def __call__(self, frame):
+            return np.array([[5.0, 5.0], [10.0, 5.0], [frame.shape[1] + 3.0, 8.0]])
+
+        def reset(self):
+            pass
+
+    points, found = track_frames([np.zeros((20, 20, 3), np.uint8)] * 2, Half())
+    assert not found.any() and np.isnan(points).all()

@@ -1,0 +1,332 @@
+"""Tracking stage: control points for every frame of a clip.
+
+A :class:`Tracker` turns one RGB frame into control points (or None where it
+finds no face); :class:`DlibTracker` is dlib's 68-point predictor.
+:func:`track_frames` runs a tracker through a sequence and, for video,
+stabilizes the points along their optical flow (:func:`smooth_track`);
+:func:`track_source` does it for a whole :class:`~facedetail.io.FrameSource`,
+and :func:`align_track` lays a point file over a source instead.
+
+A face whose points are not all inside the frame (a head half out of the
+picture) counts as not found: its frame would be aligned from smeared border
+pixels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import cv2
+import numpy as np
+
+from .._types import Progress, no_progress
+from ..errors import InputError
+from ._dlib import DlibTracker
+from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smooth_track
+
+__all__ = [
+    "DEFAULT_SMOOTH",
+    "MAX_SMOOTH",
+    "DlibTracker",
+    "Tracker",
+    "align_track",
+    "check_smooth",
+    "inside_frame",
+    "interpolate_missing",
+    "landmark_flow",
+    "smooth_track",
+    "track_around",
+    "track_frames",
+    "track_source",
+]
+
+#: Largest stabilization strength: at S the detections are averaged over about
+#: 2·sqrt(S) frames (60 at 1000); beyond that the path is the flow alone and the
+#: tridiagonal system loses precision.
+MAX_SMOOTH = 1000.0
+#: Frames on each side of a chosen frame that ``track_around`` tracks for stabilization.
+AROUND = 7
+
+
+@runtime_checkable
+class Tracker(Protocol):
+    """What :func:`track_frames` needs of a landmark tracker.
+
+    Attributes
+    ----------
+    n_points : int
+        Points it returns per frame.
+    scheme_name : str
+        The point layout they follow (:data:`facedetail.landmarks.SCHEME_NAMES`).
+    """
+
+    n_points: int
+    scheme_name: str
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray | None:
+        """Points of the face in an RGB uint8 frame, shape (n_points, 2), or None."""
+
+    def reset(self) -> None:
+        """Forget any state carried from frame to frame."""
+
+
+def inside_frame(points: np.ndarray, size: tuple[int, int]) -> bool:
+    """Whether every point lies inside a frame of ``size`` = (height, width), pixel centres."""
+    h, w = size
+    p = np.asarray(points)
+    return bool(
+        np.isfinite(p).all()
+        and (p[:, 0] >= -0.5).all()
+        and (p[:, 0] <= w - 0.5).all()
+        and (p[:, 1] >= -0.5).all()
+        and (p[:, 1] <= h - 0.5).all()
+    )
+
+
+def check_smooth(strength: float | None, kind: str) -> float:
+    """The stabilization strength for a source of ``kind`` ("video" or "images"), checked.
+
+    None gives the default: :data:`DEFAULT_SMOOTH` for a video, 0 (off) for an
+    image folder, whose images need not be consecutive.
+
+    Raises
+    ------
+    InputError
+        For a negative, non-finite or too large strength.
+    """
+    if strength is None:
+        return DEFAULT_SMOOTH if kind == "video" else 0.0
+    if not (np.isfinite(strength) and 0 <= strength <= MAX_SMOOTH):
+        raise InputError(f"--smooth must be a number from 0 to {MAX_SMOOTH:g}, got {strength}")
+    return float(strength)
+
+
+def track_frames(
+    frames: Iterable[np.ndarray],
+    tracker: Tracker | None = None,
+    progress: Progress | None = None,
+    smooth: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Track the landmarks through a sequence of frames.
+
+    Parameters
+    ----------
+    frames : iterable of ndarray, shape (H, W, 3), uint8
+        RGB frames, in time order when ``smooth`` is used.
+    tracker : Tracker, optional
+        A tracker to reuse (a new :class:`DlibTracker` by default).
+    progress : callable, optional
+        ``progress(iterable, description)`` wrapping the frame loop.
+    smooth : float
+        Strength of the flow-guided smoothing (:func:`smooth_track`); 0 keeps
+        the tracker's points as they are.
+
+    Returns
+    -------
+    points : ndarray, shape (N, n_points, 2)
+        Landmarks; NaN in frames where no face was found, or where the face
+        was not wholly inside the frame.
+    found : ndarray of bool, shape (N,)
+
+    Examples
+    --------
+    >>> points, found = track_frames(source.iter_frames(), smooth=10)  # doctest: +SKIP
+    """
+    tracker = tracker or DlibTracker()
+    n = tracker.n_points
+    loop = frames if progress is None else progress(frames, "track")
+    points, found, motion, motion_ok = [], [], [], []
+    grey_before = None
+    for frame in loop:
+        pts = tracker(frame)
+        if pts is not None and not inside_frame(pts, frame.shape[:2]):
+            pts = None
+        grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY) if smooth else None
+        m, ok = np.zeros((n, 2)), np.zeros(n, bool)
+        if smooth and pts is not None and found and found[-1]:
+            m, ok = landmark_flow(grey_before, grey, points[-1])
+        motion.append(m)
+        motion_ok.append(ok)
+        grey_before = grey
+        found.append(pts is not None)
+        points.append(pts if pts is not None else np.full((n, 2), np.nan))
+    if not points:
+        raise InputError("no frames to track")
+    points, found = np.stack(points), np.array(found)
+    if smooth:
+        points = smooth_track(points, found, np.stack(motion), np.stack(motion_ok), smooth)
+    return points, found
+
+
+def track_source(
+    source,
+    smooth: float | None = None,
+    tracker: Tracker | None = None,
+    progress: Progress | None = None,
+):
+    """Track every frame of a video or image folder.
+
+    Parameters
+    ----------
+    source : FrameSource
+        From :func:`facedetail.io.open_source`.
+    smooth : float, optional
+        Stabilization strength (:func:`check_smooth`; default by the source's kind).
+    tracker : Tracker, optional
+    progress : callable, optional
+
+    Returns
+    -------
+    Track
+        Points of every frame (NaN and ``found`` False where no whole face),
+        with the source's fps, frame size and resolved path.
+
+    Examples
+    --------
+    >>> from facedetail.io import open_source
+    >>> track = track_source(open_source("clip.mp4"))  # doctest: +SKIP
+    """
+    from ..io import Track
+
+    strength = check_smooth(smooth, source.kind)
+    wrap = progress or no_progress
+    frames = wrap(source.iter_frames(), "track", total=len(source))
+    points, found = track_frames(frames, tracker, smooth=strength)
+    return Track(points, found, source.fps, source.size, _resolved(source.path))
+
+
+def track_around(
+    source, index: int, smooth: float | None = None, tracker: Tracker | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points of one frame, stabilized over the frames around it.
+
+    Stabilizing needs the neighbours, so the :data:`AROUND` frames on each side
+    are tracked too (just the one frame when ``smooth`` is 0).
+
+    Returns
+    -------
+    points : ndarray, shape (n_points, 2)
+    frame : ndarray, shape (H, W, 3), uint8
+        The frame itself.
+
+    Raises
+    ------
+    InputError
+        If the index is out of range or the frame has no whole face.
+    """
+    if not 0 <= index < len(source):
+        raise InputError(f"frame {index} is out of range: {source.path} has {len(source)} frames")
+    strength = check_smooth(smooth, source.kind)
+    lo, hi = (max(0, index - AROUND), min(len(source), index + AROUND + 1))
+    if not strength:
+        lo, hi = index, index + 1
+    frames = source.read(list(range(lo, hi)))
+    points, found = track_frames(frames, tracker, smooth=strength)
+    if not found[index - lo]:
+        raise InputError(f"{source.path}: no whole face in frame {index}")
+    return points[index - lo], frames[index - lo]
+
+
+def align_track(track, source, path: str | Path):
+    """Lay the rows of a point file over the frames of ``source``.
+
+    Parameters
+    ----------
+    track : Track
+        As read by :func:`facedetail.io.read_track` from ``path``.
+    source : FrameSource
+    path : str or Path
+        The point file, for messages.
+
+    Returns
+    -------
+    Track
+        One row per frame of ``source`` (NaN and not found where the file has none).
+
+    Raises
+    ------
+    InputError
+        For a frame index outside the source, a stored frame size other than
+        the source's, or a point outside the frame.
+    """
+    from ..io import Track
+
+    frames = np.asarray(track.frames)
+    bad = [int(f) for f in frames if not 0 <= f < len(source)]
+    if bad:
+        raise InputError(
+            f"{path}: frame {bad[0]} is out of range: {source.path} has {len(source)} frames"
+        )
+    if track.frame_size is not None and tuple(track.frame_size) != tuple(source.size):
+        (h1, w1), (h2, w2) = track.frame_size, source.size
+        raise InputError(
+            f"{path}: its points are for {w1}x{h1} frames, {source.path} has {w2}x{h2} frames"
+        )
+    _check_inside(track, source.size, path)
+    _check_spikes(track, path)
+    points = np.full((len(source), track.n_points, 2), np.nan)
+    found = np.zeros(len(source), bool)
+    points[frames] = np.where(track.found[:, None, None], track.points, np.nan)
+    found[frames] = track.found
+    return Track(points, found, source.fps, source.size, _resolved(source.path), track.stable)
+
+
+#: A point that leaves its path by more than this fraction of the face's size for one
+#: frame and comes back is a mistyped or mis-detected marker, not motion (at 24 fps and
+#: above no expression moves a point a quarter of the face and back within two frames).
+SPIKE_FRACTION = 0.25
+
+
+def _check_inside(track, size: tuple[int, int], path) -> None:
+    for row in np.flatnonzero(track.found):
+        pts = track.points[row]
+        if not inside_frame(pts, size):
+            outside = np.flatnonzero(
+                ~((pts[:, 0] >= -0.5) & (pts[:, 0] <= size[1] - 0.5))
+                | ~((pts[:, 1] >= -0.5) & (pts[:, 1] <= size[0] - 0.5))
+            )
+            k = int(outside[0])
+            raise InputError(
+                f"{path}: point {k} of frame {int(track.frames[row])} at "
+                f"({pts[k, 0]:.1f}, {pts[k, 1]:.1f}) lies outside the {size[1]}x{size[0]} frame"
+            )
+
+
+def _check_spikes(track, path) -> None:
+    """Refuse a point that jumps away for one frame and back (see :data:`SPIKE_FRACTION`)."""
+    order = np.argsort(track.frames)
+    frames = np.asarray(track.frames)[order]
+    pts = track.points[order]
+    ok = track.found[order]
+    consecutive = np.diff(frames) == 1
+    triple = ok[:-2] & ok[1:-1] & ok[2:] & consecutive[:-1] & consecutive[1:]
+    if not triple.any():
+        return
+    scale = np.sqrt(((pts - pts.mean(axis=1, keepdims=True)) ** 2).sum(-1).mean(-1))
+    middle = pts[1:-1] - (pts[:-2] + pts[2:]) / 2
+    jump = np.linalg.norm(middle, axis=-1) / np.maximum(scale[1:-1, None], 1e-9)
+    through = np.linalg.norm(pts[2:] - pts[:-2], axis=-1) / np.maximum(scale[1:-1, None], 1e-9)
+    spikes = triple[:, None] & (jump > SPIKE_FRACTION) & (through < jump)
+    if spikes.any():
+        t, k = np.argwhere(spikes)[0]
+        x, y = pts[t + 1, k]
+        raise InputError(
+            f"{path}: point {int(k)} of frame {int(frames[t + 1])} at ({x:.1f}, {y:.1f}) jumps "
+            f"{jump[t, k]:.2f} face sizes away from its path and back: a wild point"
+        )
+
+
+def _resolved(path) -> str:
+    try:
+        return str(Path(path).resolve())
+    except OSError:
+        return str(path)
+
+
+def frames_named(names: Sequence[str], mask: np.ndarray, limit: int = 8) -> str:
+    """The names of the frames where ``mask`` is true, at most ``limit`` of them."""
+    chosen = [names[i] for i in np.flatnonzero(mask)]
+    shown = ", ".join(chosen[:limit])
+    return shown + (f", ... ({len(chosen) - limit} more)" if len(chosen) > limit else "")
