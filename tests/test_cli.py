@@ -78,7 +78,7 @@ def test_track_smoothing_option(short_clip, short_track, tmp_path, capsys):
     change = np.abs(read_track(tmp_path / "b.npz").points - raw)  # a video: smoothed by default
     assert change.max() > 0.1 and np.median(change) < 2.0
     code, _, err = run(capsys, "track", short_clip, "-o", tmp_path / "c.npz", "--smooth", "-1")
-    assert_one_line_error(code, err, "--smooth must be a number >= 0")
+    assert_one_line_error(code, err, "--smooth must be a number from 0 to 1000")
     assert not (tmp_path / "c.npz").exists()
     code, _, err = run(
         capsys,
@@ -133,7 +133,7 @@ def test_frames_without_a_face_are_named_and_skipped(man_mouth_frames, tmp_path,
         capsys, "build", clip, "-o", tmp_path / "a.fdm", "--prototypes", "6", "-q"
     )
     assert code == 0
-    assert "no face in 2 of 20 frames (frame 3, frame 4): skipped" in err
+    assert "no whole face in 2 of 20 frames (frame 3, frame 4): skipped" in err
     from facedetail import load_model
 
     assert not {3, 4} & set(load_model(tmp_path / "a.fdm").prototype_frames)

@@ -177,7 +177,7 @@ def test_animate_self_and_retargeted(model_file, short_clip, man_mouth_frames, t
         "-q",
     )
     assert code == 0
-    assert "no face in 3 of 16 frames (frame 5, frame 6, frame 7): interpolated" in err
+    assert "no whole face in 3 of 16 frames (frame 5, frame 6, frame 7): interpolated" in err
     assert "retargeted: yes" in text
     assert len(list(iio.imiter(tmp_path / "g.mp4", plugin="pyav"))) == 16
 
@@ -226,5 +226,7 @@ def test_animate_bad_smoothing_fails_before_tracking(model_file, short_clip, tmp
         "--smooth",
         "-1",
     )
-    assert_one_line_error(code, err, "--smooth must be a number >= 0")  # no progress bar either
+    assert_one_line_error(
+        code, err, "--smooth must be a number from 0 to 1000"
+    )  # no progress bar either
     assert not (tmp_path / "a.mp4").exists()

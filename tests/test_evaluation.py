@@ -102,3 +102,67 @@ def test_the_goal_check_reports_each_condition():
     text = report_markdown(report, [])
     assert "| enhance | ssim 0.925 >= regional_blend's 0.940 - 0.01 | **no** |" in text
     assert "Blending averages the prototypes' own parts away" in text
+
+
+@pytest.mark.parametrize(
+    "kwargs,pattern",
+    [
+        ({"modes": ("blend", "blend")}, "--modes lists blend more than once"),
+        ({"modes": ("blend", "sharpest")}, r"unknown mode\(s\) sharpest"),
+        ({"modes": ()}, r"unknown mode\(s\) \(none\)"),
+        ({"min_gap": -1}, "--min-gap must be from 0 to"),
+        ({"max_frames": -1}, "--max-frames must be from 1 to"),
+        ({"max_frames": 0}, "--max-frames must be from 1 to"),
+    ],
+)
+def test_evaluation_config_is_checked_before_any_work(kwargs, pattern):
+    from facedetail.errors import InputError
+    from facedetail.evaluation import EvaluationConfig
+
+    with pytest.raises(InputError, match=pattern):
+        EvaluationConfig(**kwargs).validate()
+
+
+def test_zooms_cover_the_mouth_and_the_eyes():
+    from _synthetic_model import synthetic_model
+
+    from facedetail.evaluation import zooms
+
+    s = synthetic_model()
+    crops = zooms(s.model, s.points[10])
+    h, w = s.model.canvas_shape
+    assert len(crops) == 2
+    (my, mx), (ey, ex) = crops
+    assert 0 <= ey.start < ey.stop <= my.stop <= h and my.start > ey.start  # mouth below the eyes
+    assert 0 <= mx.start < mx.stop <= w and 0 <= ex.start < ex.stop <= w
+
+
+def test_run_evaluation_on_the_synthetic_actor():
+    from _synthetic_model import synthetic_model
+
+    from facedetail.evaluation import EvaluationConfig, run_evaluation
+    from facedetail.io import Track
+
+    s = synthetic_model()
+
+    class Clip:
+        kind, fps, path = "video", 30.0, __import__("pathlib").Path("synthetic.mp4")
+        names = [f"frame {i}" for i in range(len(s.frames))]
+
+        def __len__(self):
+            return len(s.frames)
+
+        def read(self, idx):
+            return [s.frames[i] for i in idx]
+
+    track = Track(s.points, np.ones(len(s.points), bool))
+    config = EvaluationConfig(("enhance", "blend", "auto"), min_gap=3, max_frames=4, flicker=False)
+    result = run_evaluation(Clip(), track, Synthesizer(s.model), config, points_note="exact")
+    r = result.report
+    assert r["frames_evaluated"] == 4 and r["sampled"] and r["settings"]["points"] == "exact"
+    assert set(r["modes"]) == {"enhance", "blend", "auto"}
+    assert set(r["auto_threshold_sweep"]) == {"0.4", "0.6", "0.8"}
+    assert 0.5 < r["modes"]["enhance"]["ssim"]["mean"] <= 1.0
+    assert all(len(v) == 4 for v in result.per_frame["blend"].values())
+    for img in result.pictures.values():
+        assert img.ndim == 3 and img.dtype == np.uint8 and img.std() > 10

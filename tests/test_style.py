@@ -13,3 +13,35 @@ def test_ruff_is_clean():
         ["ruff", "check", "src", "tests", "benchmarks"], cwd=REPO, capture_output=True, text=True
     )
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_importing_the_package_changes_nothing_process_wide():
+    code = (
+        "import sys, warnings\n"
+        "before = (warnings.showwarning, list(warnings.filters))\n"
+        "import facedetail, facedetail.cli, facedetail.figures, facedetail.report\n"
+        "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'\n"
+        "assert (warnings.showwarning, list(warnings.filters)) == before, 'warnings changed'\n"
+    )
+    out = subprocess.run(["python", "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+#: Longest function body the package allows (a longer one does two things).
+MAX_FUNCTION_LINES = 80
+
+
+def test_no_function_is_longer_than_the_limit():
+    import ast
+
+    long = []
+    for path in sorted((REPO / "src").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                body = node.body[1:] if ast.get_docstring(node) else node.body
+                if not body:
+                    continue
+                n = body[-1].end_lineno - body[0].lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    long.append(f"{path.relative_to(REPO)}:{node.lineno} {node.name} ({n} lines)")
+    assert not long, "\n".join(long)

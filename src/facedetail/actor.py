@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ._types import Progress
 from .alignment import (
     TONE_METHODS,
     align_prototypes,
@@ -24,9 +26,17 @@ from .pyramid import SteerablePyramid
 from .regions import face_tiles, segment_regions, tile_correlation, tile_means
 from .statistics import tile_sigma
 
-__all__ = ["ActorModel", "BuildConfig", "build_actor_model"]
-
-Progress = Callable[[Iterable, str], Iterable]
+__all__ = [
+    "MAX_PROTOTYPES",
+    "MIN_PROTOTYPES",
+    "ActorModel",
+    "BuildConfig",
+    "PrototypeChoice",
+    "build_actor_model",
+    "build_from_track",
+    "choose_prototypes",
+    "resolve_frame",
+]
 
 
 @dataclass
@@ -355,4 +365,184 @@ def build_actor_model(
         eigenvalues=seg.eigenvalues,
         sigma=sigma,
         timings=timings,
+    )
+
+
+#: Bounds of the prototype count: eq 12 needs at least 3 to blend between; above 64 the
+#: model outgrows memory at 1024² (each prototype is a float32 canvas and 17 bands).
+MIN_PROTOTYPES = 3
+MAX_PROTOTYPES = 64
+
+
+@dataclass(frozen=True)
+class PrototypeChoice:
+    """Which frames of a clip become prototypes.
+
+    Attributes
+    ----------
+    count : int
+        Prototypes to choose by farthest-point sampling (``--prototypes``), the neutral
+        included; ignored when ``frames`` is given.
+    frames : tuple of str, optional
+        Explicit prototypes (``--frames``): frame indices or file names, the neutral first.
+    neutral : str, optional
+        The neutral frame (``--neutral``; default: the first frame with a face).
+    """
+
+    count: int = 22
+    frames: tuple[str, ...] | None = None
+    neutral: str | None = None
+
+    def validate(self) -> None:
+        """Check the count's bounds (:data:`MIN_PROTOTYPES` to :data:`MAX_PROTOTYPES`)."""
+        if self.frames is None and not MIN_PROTOTYPES <= self.count <= MAX_PROTOTYPES:
+            raise InputError(
+                f"--prototypes must be from {MIN_PROTOTYPES} to {MAX_PROTOTYPES}, got {self.count}"
+            )
+        if self.frames is not None and not self.frames:
+            raise InputError("--frames needs a comma-separated list of frames")
+        if self.frames is not None and len(self.frames) > MAX_PROTOTYPES:
+            raise InputError(f"--frames lists {len(self.frames)} frames: at most {MAX_PROTOTYPES}")
+
+
+def resolve_frame(source, item: str | int) -> int:
+    """A frame of ``source`` given by index or by file name.
+
+    Raises
+    ------
+    InputError
+        For an index out of range or an unknown name.
+    """
+    text = str(item).strip()
+    if text.lstrip("-").isdigit():
+        i = int(text)
+        if not 0 <= i < len(source):
+            raise InputError(f"frame {i} is out of range: {source.path} has {len(source)} frames")
+        return i
+    if text in source.names:
+        return source.names.index(text)
+    raise InputError(f"no frame or image named {text!r} in {source.path}")
+
+
+def choose_prototypes(source, track, scheme: PointScheme, choice: PrototypeChoice) -> list[int]:
+    """Frame indices of the prototypes, the neutral first (``build``'s step 2).
+
+    Parameters
+    ----------
+    source : FrameSource
+    track : Track
+        Points of every frame of ``source`` (``found`` False where there is no face).
+    scheme : PointScheme
+    choice : PrototypeChoice
+
+    Returns
+    -------
+    list of int
+
+    Raises
+    ------
+    InputError
+        For a faceless or repeated listed frame, or fewer than 3 distinct prototypes.
+    """
+    from .prototypes import select_prototypes
+
+    choice.validate()
+    found = track.found
+    if choice.neutral is not None:
+        neutral = resolve_frame(source, choice.neutral)
+        if not found[neutral]:
+            raise InputError(f"the neutral frame {source.names[neutral]} has no face")
+    else:
+        neutral = int(np.flatnonzero(found)[0])
+    if choice.frames is None:
+        chosen = select_prototypes(track.points, scheme.stable, choice.count, neutral, found)
+        if len(chosen) < MIN_PROTOTYPES:
+            raise InputError(
+                f"only {len(chosen)} distinct prototype(s) could be chosen from "
+                f"{int(found.sum())} frames with a face: need at least {MIN_PROTOTYPES}"
+            )
+        if len(chosen) < choice.count:
+            warnings.warn(
+                f"only {len(chosen)} distinct prototypes could be chosen from "
+                f"{int(found.sum())} frames with a face (--prototypes asks for {choice.count})",
+                UserWarning,
+                stacklevel=2,
+            )
+        return chosen
+    chosen = [resolve_frame(source, f) for f in choice.frames]
+    if choice.neutral is not None:
+        chosen = [neutral, *[c for c in chosen if c != neutral]]
+    dupes = sorted({source.names[c] for c in chosen if chosen.count(c) > 1})
+    if dupes:
+        raise InputError(f"--frames lists {', '.join(dupes)} more than once")
+    if len(chosen) < MIN_PROTOTYPES:
+        raise InputError(
+            f"need at least {MIN_PROTOTYPES} prototypes, got {len(chosen)} in --frames"
+        )
+    faceless = [source.names[c] for c in chosen if not found[c]]
+    if faceless:
+        raise InputError(f"no face in the listed prototype(s) {', '.join(faceless)}")
+    return chosen
+
+
+def build_from_track(
+    source,
+    track,
+    config: BuildConfig | None = None,
+    choice: PrototypeChoice | None = None,
+    progress: Progress | None = None,
+) -> ActorModel:
+    """Choose the prototypes of a tracked clip and build the model (``build``'s steps 2-7).
+
+    Parameters
+    ----------
+    source : FrameSource
+        The clip (video or image folder), from :func:`facedetail.io.open_source`.
+    track : Track
+        Its points, one row per frame (:func:`facedetail.tracking.track_source`,
+        or :func:`facedetail.tracking.align_track` for a point file).
+    config : BuildConfig, optional
+    choice : PrototypeChoice, optional
+    progress : callable, optional
+
+    Returns
+    -------
+    ActorModel
+        With ``source`` the clip's absolute path.
+
+    Raises
+    ------
+    InputError
+        For points that fit no scheme, a clip without a face, or an unusable choice.
+
+    Examples
+    --------
+    >>> from facedetail.io import open_source
+    >>> from facedetail.tracking import track_source
+    >>> source = open_source("clip.mp4")  # doctest: +SKIP
+    >>> model = build_from_track(source, track_source(source))  # doctest: +SKIP
+    """
+    from .landmarks import scheme_for
+    from .tracking import _resolved
+
+    config = config or BuildConfig()
+    choice = choice or PrototypeChoice()
+    config.validate()
+    choice.validate()
+    if not track.found.any():
+        raise InputError(f"{source.path}: no face found in any of its {len(track.found)} frames")
+    try:
+        scheme = scheme_for(track.n_points, track.stable)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    chosen = choose_prototypes(source, track, scheme, choice)
+    return build_actor_model(
+        source.read(chosen),
+        track.points[chosen],
+        scheme,
+        config,
+        names=[source.names[c] for c in chosen],
+        frame_indices=chosen,
+        source=_resolved(source.path),
+        progress=progress,
     )

@@ -32,12 +32,13 @@ ceiling that resampling allows).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from ._types import Progress
 from .actor import ActorModel
 from .alignment import face_mask, rgb_to_ycc, warp_to_reference
 from .animation import animate
@@ -51,12 +52,17 @@ __all__ = [
     "EVAL_MODES",
     "METRICS",
     "RATIO_METRICS",
+    "EvaluationConfig",
+    "EvaluationResult",
     "Evaluator",
     "Truth",
+    "auto_sweep",
     "held_out_frames",
     "pose_normalized",
+    "run_evaluation",
     "summarize",
     "worst_index",
+    "zooms",
 ]
 
 EVAL_MODES = (
@@ -73,7 +79,6 @@ METRICS = ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error", 
 #: Ratios to reality (best at 1.0) and errors (best at 0); the other metrics are best highest.
 RATIO_METRICS = ("detail", "sharpness", "flicker")
 ERROR_METRICS = ("sigma_error",)
-Progress = Callable[[Iterable, str], Iterable]
 
 
 def held_out_frames(
@@ -308,3 +313,283 @@ def summarize(values: Sequence[float], metric: str) -> dict[str, float]:
         "median": float(np.median(v)),
         "worst": float(v[worst_index(v, metric)]),
     }
+
+
+# ---------------------------------------------------------------------------- the protocol
+#: Thresholds of the ``auto`` sweep in the report (the share of enhance regions at each).
+SWEEP_THRESHOLDS = (0.4, 0.6, 0.8)
+#: Metrics the sweep reports.
+SWEEP_METRICS = ("ssim", "detail", "detail_corr")
+#: Modes drawn in the side-by-side pictures, in this order, when evaluated.
+SHOWN_MODES = ("blend", "regional_blend", "enhance", "stats")
+#: Point groups of the close-ups under each side-by-side column (groups the scheme lacks
+#: are left out; a scheme with none of them gets one close-up of all its points).
+ZOOM_GROUPS = (("mouth",), ("brows", "nose", "eyes"))
+#: Bounds of the options that scale an evaluation's work.
+MAX_MIN_GAP = 1000
+MAX_EVAL_FRAMES = 10_000
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """What ``facedetail evaluate`` measures.
+
+    Attributes
+    ----------
+    modes : tuple of str
+        Modes to evaluate, from :data:`EVAL_MODES`.
+    min_gap : int
+        Held-out frames are at least this many frames from every prototype.
+    max_frames : int, optional
+        An even sample of at most this many held-out frames (default: all).
+    flicker : bool
+        Animate the whole clip by its own track for the flicker metric.
+    """
+
+    modes: tuple[str, ...] = EVAL_MODES
+    min_gap: int = 5
+    max_frames: int | None = None
+    flicker: bool = True
+
+    def validate(self) -> None:
+        """Refuse unknown or repeated modes and out-of-range counts (InputError)."""
+        from .errors import InputError
+
+        unknown = [m for m in self.modes if m not in EVAL_MODES]
+        if unknown or not self.modes:
+            raise InputError(
+                f"unknown mode(s) {', '.join(unknown) or '(none)'}: "
+                f"choose from {', '.join(EVAL_MODES)}"
+            )
+        repeated = sorted({m for m in self.modes if self.modes.count(m) > 1})
+        if repeated:
+            raise InputError(f"--modes lists {', '.join(repeated)} more than once")
+        if not 0 <= self.min_gap <= MAX_MIN_GAP:
+            raise InputError(f"--min-gap must be from 0 to {MAX_MIN_GAP}, got {self.min_gap}")
+        if self.max_frames is not None and not 1 <= self.max_frames <= MAX_EVAL_FRAMES:
+            raise InputError(
+                f"--max-frames must be from 1 to {MAX_EVAL_FRAMES}, got {self.max_frames}"
+            )
+
+
+@dataclass
+class EvaluationResult:
+    """What :func:`run_evaluation` measured: what :func:`facedetail.report.write_report` writes.
+
+    Attributes
+    ----------
+    report : dict
+        The summary (``report.json`` without its per-frame part).
+    per_frame : dict
+        ``per_frame[mode][metric]``: the value of every held-out frame.
+    pictures : dict of str to ndarray
+        The side-by-side PNGs by file name.
+    """
+
+    report: dict
+    per_frame: dict[str, dict[str, list[float]]]
+    pictures: dict[str, np.ndarray]
+
+
+def zooms(model: ActorModel, points: np.ndarray) -> list[tuple[slice, slice]]:
+    """Crops (canvas coordinates) around :data:`ZOOM_GROUPS` of a frame's points, for close-ups."""
+    from .alignment import apply_affine
+
+    pts = apply_affine(model.pose_similarity(points), points) - np.array(model.box[:2])
+    h, w = model.canvas_shape
+    groups = model.scheme.groups
+    sets = [[i for g in names if g in groups for i in groups[g]] for names in ZOOM_GROUPS]
+    sets = [s for s in sets if s] or [list(range(len(pts)))]
+    out = []
+    for idx in sets:
+        g = pts[idx]
+        lo, hi = g.min(axis=0), g.max(axis=0)
+        pad = (hi - lo) * 0.25 + 4
+        x0, y0 = np.maximum(np.floor(lo - pad), 0).astype(int)
+        x1, y1 = np.minimum(np.ceil(hi + pad), [w, h]).astype(int)
+        out.append((slice(y0, y1), slice(x0, x1)))
+    return out
+
+
+def _frame_metrics(
+    ev: Evaluator, modes: Sequence[str], real, points, truths, progress: Progress
+) -> dict[str, dict[str, list[float]]]:
+    per_frame: dict[str, dict[str, list[float]]] = {m: {} for m in modes}
+    for k in progress(range(len(real)), "evaluate"):
+        for mode in modes:
+            values = ev.compare(ev.synthesize(mode, real[k], points[k]), truths[k])
+            for metric, v in values.items():
+                per_frame[mode].setdefault(metric, []).append(v)
+    return per_frame
+
+
+def auto_sweep(ev: Evaluator, points, truths, measured: dict[str, list[float]]) -> dict:
+    """``auto`` at :data:`SWEEP_THRESHOLDS`: the share of enhance regions and the main metrics.
+
+    The share follows from the weights alone; at the threshold the main pass
+    used, its metrics (``measured``, per frame) are reused rather than redone.
+    """
+    synth = ev.synth
+    largest = np.stack([synth.weights(synth.canvas_points(p))[0].max(axis=1) for p in points])
+    sweep = {}
+    for threshold in SWEEP_THRESHOLDS:
+        if threshold == synth.settings.auto_threshold:
+            means = {m: float(np.mean(measured[m])) for m in SWEEP_METRICS}
+        else:
+            other = synth.replace(auto_threshold=threshold)
+            acc = [
+                ev.compare(other.synthesize(p, "auto")[0], t)
+                for p, t in zip(points, truths, strict=True)
+            ]
+            means = {m: float(np.mean([a[m] for a in acc])) for m in SWEEP_METRICS}
+        sweep[f"{threshold:g}"] = {
+            "enhance_fraction": float((largest >= threshold).mean()),
+            **means,
+        }
+    return sweep
+
+
+def _flicker(ev: Evaluator, source, track, modes, animation, progress: Progress) -> dict:
+    all_idx = [i for i in range(len(source)) if track.found[i]]
+    clip = source.read(all_idx)
+    clip_points = track.points[all_idx]
+    real_change = ev.high_band_change(
+        ev.pose_normalized(f, p) for f, p in zip(clip, clip_points, strict=True)
+    )
+    out = {}
+    for mode in progress(modes, "flicker"):
+        frames = ev.animation(
+            mode, clip, clip_points, animation.lam, animation.hold, animation.fade
+        )
+        out[mode] = ev.flicker(frames, real_change)
+    return out
+
+
+def _pictures(ev: Evaluator, modes, frames_idx, real, posed, points, per_frame) -> dict:
+    """Side-by-sides of the median and the worst frame by SSIM (of auto, or the first mode)."""
+    from .report import side_by_side
+
+    model = ev.model
+    rank = np.array(per_frame["auto" if "auto" in modes else modes[0]]["ssim"])
+    picks = {"median": int(np.argsort(rank)[len(rank) // 2]), "worst": worst_index(rank, "ssim")}
+    shown = [m for m in SHOWN_MODES if m in modes]
+    x0, y0, bw, bh = model.box
+    pictures = {}
+    for label, k in picks.items():
+        imgs = {f"real, frame {frames_idx[k]}": posed[k][y0 : y0 + bh, x0 : x0 + bw]}
+        for mode in shown:
+            imgs[mode] = ev.synthesize(mode, real[k], points[k])[y0 : y0 + bh, x0 : x0 + bw]
+        pictures[f"side_by_side_{label}.png"] = side_by_side(imgs, zooms(model, points[k]))
+    return pictures
+
+
+def run_evaluation(
+    source,
+    track,
+    synth: Synthesizer,
+    config: EvaluationConfig | None = None,
+    animation=None,
+    points_note: str = "",
+    progress: Progress | None = None,
+) -> EvaluationResult:
+    """The whole evaluation protocol on a clip whose model is built (``facedetail evaluate``).
+
+    Held-out frames (at least ``min_gap`` from every prototype) are synthesized
+    in every mode from their own points and compared with the real frames;
+    ``auto`` is swept over :data:`SWEEP_THRESHOLDS`; the whole clip is animated
+    by its own track for the flicker metric; the median and worst frames are
+    drawn side by side.  ClampWarnings are silenced inside: held-out frames are
+    the actor's own.
+
+    Parameters
+    ----------
+    source : FrameSource
+    track : Track
+        Points of every frame of ``source``.
+    synth : Synthesizer
+        For the model built from ``source`` (:func:`facedetail.actor.build_from_track`).
+    config : EvaluationConfig, optional
+    animation : AnimationSettings, optional
+        λ, hold and fade of the flicker animation.
+    points_note : str
+        Where the points came from, for the report.
+    progress : callable, optional
+
+    Returns
+    -------
+    EvaluationResult
+
+    Raises
+    ------
+    InputError
+        If no frame is far enough from every prototype.
+
+    Examples
+    --------
+    >>> result = run_evaluation(source, track, Synthesizer(model))  # doctest: +SKIP
+    >>> result.report["modes"]["enhance"]["detail"]["mean"]  # doctest: +SKIP
+    0.96
+    """
+    import time
+    import warnings
+
+    from .animation import AnimationSettings
+    from .errors import ClampWarning, InputError
+
+    t0 = time.perf_counter()
+    config = config or EvaluationConfig()
+    animation = animation or AnimationSettings()
+    config.validate()
+    wrap = progress or (lambda it, _d="", total=None: it)
+    model, modes = synth.model, list(config.modes)
+    frames_idx = held_out_frames(
+        len(source), model.prototype_frames, track.found, config.min_gap, config.max_frames
+    )
+    if not frames_idx:
+        raise InputError(
+            f"no frame is {config.min_gap} frames away from every prototype: "
+            "use fewer --prototypes or a smaller --min-gap"
+        )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ClampWarning)
+        ev = Evaluator(model, synth)
+        real = source.read(frames_idx)
+        points = track.points[frames_idx]
+        posed = [ev.pose_normalized(f, p) for f, p in zip(real, points, strict=True)]
+        truths = [ev.truth(q, p) for q, p in zip(posed, points, strict=True)]
+        per_frame = _frame_metrics(ev, modes, real, points, truths, wrap)
+        summary = {
+            m: {metric: summarize(v, metric) for metric, v in per_frame[m].items()} for m in modes
+        }
+        sweep = auto_sweep(ev, points, truths, per_frame["auto"]) if "auto" in modes else {}
+        if config.flicker:
+            for mode, value in _flicker(ev, source, track, modes, animation, wrap).items():
+                summary[mode]["flicker"] = {"mean": value, "median": value, "worst": value}
+        pictures = _pictures(ev, modes, frames_idx, real, posed, points, per_frame)
+    s = synth.settings
+    report = {
+        "clip": source.path.name if source.kind == "video" else str(source.path),
+        "frames_evaluated": len(frames_idx),
+        "frames": frames_idx,
+        "sampled": config.max_frames is not None and len(frames_idx) == config.max_frames,
+        "min_gap": config.min_gap,
+        "prototypes": model.n_prototypes,
+        "prototype_frames": model.prototype_frames,
+        "regions": model.n_regions,
+        "geometry": "both in the neutral frame's head position; luminance inside the face "
+        "mask of the frame's own geometry",
+        "settings": {
+            "points": points_note,
+            "auto_threshold": s.auto_threshold,
+            "warp_step": s.warp_step,
+            "min_points": synth.min_points,
+            "lambda": animation.lam,
+            "hold": animation.hold,
+            "fade": animation.fade,
+            "stats_group": s.stats_group,
+        },
+        "modes": summary,
+        "auto_threshold_sweep": sweep,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    return EvaluationResult(report, per_frame, pictures)

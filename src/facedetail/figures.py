@@ -1,7 +1,9 @@
 """Pictures of every analysis step (thesis Figures 15, 18, 20, 21), for ``facedetail inspect``.
 
 Each function takes a model (and arrays) and returns a matplotlib figure;
-:func:`write_inspection` saves them as PNGs.
+:func:`write_inspection` saves them as PNGs.  Figures are made with
+matplotlib's object API (:class:`~matplotlib.figure.Figure`), never pyplot, so
+importing facedetail selects no backend and leaves a user's matplotlib alone.
 """
 
 from __future__ import annotations
@@ -10,9 +12,6 @@ import os
 from pathlib import Path
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -27,10 +26,18 @@ __all__ = [
     "prototypes_figure",
     "pyramid_figure",
     "reference_figure",
+    "reference_picture",
     "regions_figure",
     "selection_figure",
     "write_inspection",
 ]
+
+
+def _subplots(*grid: int, **kwargs):
+    """``pyplot.subplots`` without pyplot: a new Figure and its axes."""
+    figsize = kwargs.pop("figsize", None)
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid, **kwargs)
 
 
 def _rgb(model: ActorModel, i: int) -> np.ndarray:
@@ -47,7 +54,7 @@ def _tile_image(model: ActorModel, values: np.ndarray) -> np.ndarray:
 
 def region_colours(n: int) -> np.ndarray:
     """``n`` distinguishable RGB colours."""
-    cmap = plt.get_cmap("tab20" if n > 10 else "tab10")
+    cmap = matplotlib.colormaps["tab20" if n > 10 else "tab10"]
     return np.array([cmap(i % cmap.N)[:3] for i in range(n)])
 
 
@@ -62,9 +69,7 @@ def prototypes_figure(model: ActorModel) -> Figure:
     cols = min(n, 6)
     rows = int(np.ceil(n / cols))
     h, w = model.canvas_shape
-    fig, axes = plt.subplots(
-        rows, cols, figsize=(2.2 * cols, 2.2 * rows * h / w + 0.4), squeeze=False
-    )
+    fig, axes = _subplots(rows, cols, figsize=(2.2 * cols, 2.2 * rows * h / w + 0.4), squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
     for i in range(n):
@@ -91,7 +96,7 @@ def regions_figure(model: ActorModel) -> Figure:
     edges[:-1] |= labels[:-1] != labels[1:]
     edges[:, :-1] |= labels[:, :-1] != labels[:, 1:]
     overlay[edges] = 0.0
-    fig, axes = plt.subplots(1, 2, figsize=(10, 5.6))
+    fig, axes = _subplots(1, 2, figsize=(10, 5.6))
     axes[0].imshow(base)
     axes[0].set_title("neutral face (reference geometry)")
     axes[1].imshow(overlay)
@@ -121,7 +126,7 @@ def regions_figure(model: ActorModel) -> Figure:
 def correlation_figure(model: ActorModel) -> Figure:
     """Mean within-region correlation of every tile (Figure 15)."""
     within = _tile_image(model, np.where(model.tile_face, model.within, np.nan))
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = _subplots(figsize=(6, 6))
     ax.imshow(model.images[0, ..., 0], cmap="gray", vmin=0, vmax=1)
     im = ax.imshow(
         within, cmap="magma", vmin=np.nanpercentile(model.within, 2), vmax=1.0, alpha=0.85
@@ -139,7 +144,7 @@ def pyramid_figure(model: ActorModel, index: int | None = None) -> Figure:
     pyr = model.pyramid()
     bands = pyr.decompose(model.images[index, ..., 0].astype(np.float64))
     n_rows = 1 + pyr.levels
-    fig, axes = plt.subplots(n_rows + 1, 4, figsize=(10, 2.6 * (n_rows + 1)), squeeze=False)
+    fig, axes = _subplots(n_rows + 1, 4, figsize=(10, 2.6 * (n_rows + 1)), squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
     for k, (name, band) in enumerate(zip(pyr.band_names[:-1], bands[:-1], strict=True)):
@@ -171,7 +176,7 @@ def motion_figure(model: ActorModel, index: int | None = None) -> Figure:
     step = max(1, model.config.grid // 21)
     face = np.zeros_like(model.tile_face)
     face[::step, ::step] = model.tile_face[::step, ::step]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 5.6))
+    fig, axes = _subplots(1, 2, figsize=(10, 5.6))
     axes[0].imshow(_rgb(model, index))
     axes[0].set_title(model.prototype_names[index])
     axes[1].imshow(_rgb(model, 0))
@@ -195,7 +200,7 @@ def motion_figure(model: ActorModel, index: int | None = None) -> Figure:
 
 def selection_figure(model: ActorModel) -> Figure:
     """Eq 5 against the region count, and the normalized cut's eigenvalues."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = _subplots(1, 2, figsize=(10, 3.8))
     n = model.region_candidates
     axes[0].plot(n, model.region_scores, "o-", label="eq 5 score")
     best = int(np.argmin(model.region_scores))
@@ -216,7 +221,7 @@ def selection_figure(model: ActorModel) -> Figure:
 
 def reference_figure(model: ActorModel, neutral_aligned: np.ndarray, index: int) -> Figure:
     """One prototype aligned to the neutral's shape and to the mean shape, side by side."""
-    fig, axes = plt.subplots(1, 2, figsize=(9, 5))
+    fig, axes = _subplots(1, 2, figsize=(9, 5))
     axes[0].imshow(np.clip(neutral_aligned, 0, 1))
     axes[0].set_title(f"{model.prototype_names[index]} on the neutral's shape")
     axes[1].imshow(_rgb(model, index))
@@ -233,7 +238,6 @@ def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
-    plt.close(fig)
     return path
 
 
@@ -252,3 +256,44 @@ def write_inspection(
         **(extra or {}),
     }
     return [save_figure(fig, out_dir / name) for name, fig in figures.items()]
+
+
+def reference_picture(model: ActorModel) -> Figure | None:
+    """The most open-mouth prototype on the neutral's shape beside the shape used, or None.
+
+    The frame is read again from the model's source clip; None when the
+    source is no longer readable, is no longer the clip the model was built
+    from (its neutral frame differs from the model's), or when the most open
+    mouth is the neutral.
+    """
+    from .alignment import warp_to_reference
+    from .errors import InputError
+    from .io import open_source
+
+    try:
+        source = open_source(model.source)
+    except InputError:
+        return None
+    pts = model.canvas_points
+    opening = model.scheme.mouth_opening(pts)
+    if np.isnan(opening).all():
+        opening = np.linalg.norm(pts - pts[0], axis=-1).mean(axis=-1)
+    index = int(np.argmax(opening))
+    if index == 0 or model.prototype_frames[index] >= len(source):
+        return None
+    if source.size != tuple(model.frame_size):
+        return None
+    neutral, frame = source.read([model.prototype_frames[0], model.prototype_frames[index]])
+    if not np.array_equal(neutral, model.neutral_frame):
+        return None
+    image, _ = warp_to_reference(
+        frame,
+        pts[index],
+        pts[0],
+        model.segments,
+        model.similarities[index],
+        model.box,
+        model.config.warp,
+        model.config.interpolation,
+    )
+    return reference_figure(model, image, index)

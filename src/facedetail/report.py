@@ -9,6 +9,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from matplotlib.figure import Figure
 
 from .evaluation import ERROR_METRICS, METRICS, RATIO_METRICS
 from .figures import save_figure
@@ -80,7 +81,6 @@ def write_report(
 ) -> list[Path]:
     """Write report.json, report.md, the side-by-sides and metrics.png into ``out_dir``."""
     import imageio.v3 as iio
-    import matplotlib.pyplot as plt
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -96,7 +96,8 @@ def write_report(
     metrics = [  # per frame: every metric but flicker, which is one number per clip
         m for m in METRICS if any(m in per_frame[mode] for mode in per_frame)
     ]
-    fig, axes = plt.subplots(2, 3, figsize=(15, 7.5))
+    fig = Figure(figsize=(15, 7.5))
+    axes = fig.subplots(2, 3)
     frames = report["frames"]
     for ax, metric in zip(axes.ravel(), metrics, strict=False):
         for mode, values in per_frame.items():
@@ -157,12 +158,9 @@ _WHY = (
     "that frame alone (compression noise, transient creases, the exact expression between two "
     "prototypes). Blending averages the prototypes' own parts away and interpolates between "
     "expressions; a prototype chosen whole (`enhance`, `stats`, `nearest`) brings the detail "
-    "of an expression at least `min_gap` frames away at full strength. Measured on "
-    "`man-mouth.mp4` (12 held-out frames, blend 0.760 there): the real frame 1, 2, 4 or 8 "
-    "frames from the target, used as the only prototype, correlates 0.810, 0.797, 0.774 and "
-    "0.644, so choosing reaches blend's correlation only with a prototype within about 4 "
-    "frames of the target. `matched` keeps the blend's structure and restores the energy by "
-    "a per-tile gain, which moves `detail_corr` most of the way back."
+    "of an expression at least `min_gap` frames away at full strength, so choosing matches "
+    "the real frame's detail only as well as the nearest prototype does. `matched` keeps the "
+    "blend's structure and restores the energy by a per-tile gain."
 )
 
 

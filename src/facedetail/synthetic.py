@@ -15,6 +15,7 @@ measurement of real faces.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -23,7 +24,7 @@ from scipy.spatial import Delaunay
 
 from .landmarks import scheme_for
 
-__all__ = ["EXPRESSIONS", "SyntheticActor", "synthetic_clip"]
+__all__ = ["EXPRESSIONS", "MIN_SIZE", "SyntheticActor", "synthetic_clip", "write_demo_inputs"]
 
 #: Expression parameters (0 = neutral): jaw opening 0..1, smile (+) / pucker (-) -1..1,
 #: brow raise (+) / frown (-) -1..1, eye closing 0..1.
@@ -390,3 +391,31 @@ def synthetic_clip(
         frames.append(frame)
         points.append(pts)
     return np.stack(frames), np.stack(points), params
+
+
+#: Smallest demo frame: the face canvas must hold the 64-tile grid and the pyramid.
+MIN_SIZE = 128
+
+
+def write_demo_inputs(out, n_frames: int = 120, size: int = 256) -> tuple[Path, Path, Path]:
+    """Write the demo's inputs into ``out``: the actor's clip, its points and a drive.
+
+    Returns
+    -------
+    clip, points, drive : Path
+        ``actor.mp4``, ``actor_points.json`` (the exact points of every frame) and
+        ``drive_points.json`` (a second performance of half the length).
+    """
+    from .io import Track, write_points, write_video
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    frames, points, _ = synthetic_clip(n_frames, size, seed=0)
+    clip = out / "actor.mp4"
+    write_video(clip, frames, 30.0)
+    track = out / "actor_points.json"
+    write_points(track, Track(points, np.ones(len(points), bool), 30.0, (size, size)))
+    _, drive_points, _ = synthetic_clip(n_frames // 2, size, seed=7)
+    drive = out / "drive_points.json"
+    write_points(drive, Track(drive_points, np.ones(len(drive_points), bool), 30.0, (size, size)))
+    return clip, track, drive
