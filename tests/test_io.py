@@ -51,7 +51,7 @@ def test_nan_in_a_marker_file_is_an_error(tmp_path):
 def test_a_wrong_point_count_is_an_error(tmp_path):
     path = tmp_path / "short.csv"
     path.write_text("0,1,2,3,4,5,6\n1,1,2,3,4\n")
-    with pytest.raises(InputError, match="row 2 has 2 points, the first row 3"):
+    with pytest.raises(InputError, match="line 2 has 2 points, line 1 has 3"):
         read_track(path)
     js = tmp_path / "short.json"
     js.write_text(json.dumps({"points": [[[1, 2], [3, 4], [5, 6]], [[1, 2], [3, 4]]]}))

@@ -1,77 +1,518 @@
-"""Input and output at the edges: videos, image folders, point files, atomic writes.
+"""Input and output at the edges: videos, image folders, point files, safe writes.
 
 Point files
 -----------
-Wherever a track is accepted, three formats are read:
+Wherever a track is accepted, three formats are read, and
+:func:`write_points` writes all three (what it writes reads back):
 
 ``.npz``
-    A track written by ``facedetail track``: ``points`` (N, P, 2),
-    ``found`` (N,), ``fps``, ``frame_size`` (height, width), ``source``.
+    A track written by ``facedetail track``: ``points`` (N, P, 2) float,
+    ``found`` (N,) bool, ``fps``, ``source`` and, when known,
+    ``frame_size`` (height, width), ``frames`` (N,) and ``stable``.  Points
+    must be finite in every found row.
 ``.csv``
-    One row per frame, ``frame,x0,y0,x1,y1,...``; an optional header row
-    (any row whose first cell is not a number) is skipped.  Every row has
-    the same number of points.
+    UTF-8 (a byte-order mark is allowed), one row per frame,
+    ``frame,x0,y0,x1,y1,...`` with the same number of points on every row.
+    Only the first row may be a header, and only if none of its cells is a
+    number (``frame,x0,y0,...``); any other text cell is an error naming
+    its line and column.  Frame numbers are distinct whole numbers >= 0.
 ``.json``
     ``{"points": [[[x, y], ...], ...], "frames": [...], "stable": [...],
-    "fps": 30}``; only ``points`` is required.  ``frames`` gives the video
-    frame index of every row (default 0, 1, 2, ...), ``stable`` the indices
-    of the points that do not move with expression, used for pose removal
-    (default: all points).
+    "fps": 30, "frame_size": [height, width]}``; only ``points`` is
+    required.  ``frames`` gives the video frame index of every row (distinct
+    whole numbers >= 0, default 0, 1, 2, ...), ``stable`` the indices of the
+    points that do not move with expression, used for pose removal (default:
+    all points), ``fps`` is in (0, 1000].  A row of ``points`` may be
+    ``null``: no face in that frame; a ``null`` coordinate is refused like
+    any other non-number.
 
 Coordinates are pixels, x to the right, y down, origin at the top-left
-corner of the top-left pixel's centre.  Any number of points per frame is
-accepted: 68 are read as dlib's layout, any other count as markers.
+corner of the top-left pixel's centre, and must lie within ±1e6 pixels.
+Any number of points (at least 3) per frame is accepted: 68 are read as
+dlib's layout, any other count as markers.
+
+Outputs
+-------
+Every output is written to a temporary file (``.NAME.XXXXXXXX.part.EXT``)
+or folder beside its target and renamed onto it only when complete, so a
+failure or a signal never leaves a partial output:
+
+- :func:`check_output` refuses, before any work, an output that is one of
+  the inputs (same file by inode, also through links), has the wrong
+  suffix, is a folder, lies under a file, in a folder that cannot be
+  written, or has a name too long for the file system.
+- An existing output file is replaced; the new file gets the permissions
+  the umask gives a new file (``0o666 & ~umask``), not the old file's.  A
+  symbolic link at the output is kept and the file it points to is
+  replaced.
+- A multi-file output (:func:`atomic_dir`) appears complete or not at all.
+  An existing folder is replaced only if it is empty or was written by
+  facedetail (it holds the marker file ``.facedetail-output``); any other
+  existing folder is refused.
+- :func:`terminate_on_signals` turns SIGTERM and SIGHUP (and SIGINT) into
+  :class:`Terminated`, so every temporary file is removed on the way out.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import errno
+import io as _stdio
 import json
+import math
 import os
-import tempfile
-from collections.abc import Iterator, Sequence
+import secrets
+import shutil
+import signal
+import threading
+import warnings
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 from .errors import InputError
 
 __all__ = [
+    "IMAGE_SUFFIXES",
+    "MAX_COORDINATE",
+    "OUTPUT_MARKER",
+    "TRACK_SUFFIXES",
+    "VIDEO_OUTPUT_SUFFIXES",
     "FrameSource",
+    "Terminated",
     "Track",
+    "atomic_dir",
     "atomic_path",
+    "check_output",
+    "match_frame_size",
     "open_source",
     "read_track",
+    "terminate_on_signals",
+    "write_points",
     "write_track",
     "write_video",
 ]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
-VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
+#: Suffixes :func:`read_track` and :func:`write_points` know.
+TRACK_SUFFIXES = (".npz", ".csv", ".json")
+#: Containers :func:`write_video` writes H.264 into.
+VIDEO_OUTPUT_SUFFIXES = (".mp4", ".mov", ".mkv")
+#: Coordinates beyond ±this many pixels are refused: no frame is that large,
+#: and such a point makes every box and canvas computed from it absurd.
+MAX_COORDINATE = 1e6
+#: Highest frame rate accepted from a point file.
+MAX_FPS = 1000.0
+#: Highest frame number accepted from a point file (beyond any real clip).
+MAX_FRAME = 10**9
+#: The file :func:`atomic_dir` leaves in every folder it writes, so that a
+#: later run may replace that folder (and no folder of the user's).
+OUTPUT_MARKER = ".facedetail-output"
+
+
+# --------------------------------------------------------------------------- signals
+
+
+class Terminated(KeyboardInterrupt):
+    """The process received SIGTERM, SIGHUP or SIGINT inside :func:`terminate_on_signals`.
+
+    A subclass of :class:`KeyboardInterrupt`, so that code which already
+    handles an interrupt (``except KeyboardInterrupt``, every ``finally``)
+    handles a termination the same way.
+
+    Attributes
+    ----------
+    signum : int
+    exit_code : int
+        ``128 + signum``, the status a shell expects from a killed process.
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        super().__init__(f"terminated by {signal.Signals(self.signum).name}")
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+class _SignalState:
+    installed = 0
+    raised = False
+    deferring = 0
+    pending: int | None = None
+
+
+_STATE = _SignalState()
+
+
+def _on_signal(signum: int, _frame) -> None:
+    if _STATE.deferring:
+        _STATE.pending = signum
+        return
+    if _STATE.raised:
+        return  # a second signal while cleaning up: let the finally blocks finish
+    _STATE.raised = True
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def terminate_on_signals() -> Iterator[None]:
+    """Turn SIGTERM, SIGHUP and SIGINT into :class:`Terminated` while inside.
+
+    Python dies on SIGTERM and SIGHUP without running ``finally`` blocks,
+    which left a temporary file behind per kill; as an exception, the
+    cleanup of :func:`atomic_path` and :func:`atomic_dir` runs.  After the
+    first signal, further ones are ignored until the context ends so the
+    cleanup is not cut short.  A signal that is ignored when entering
+    (``nohup``) stays ignored; SIGINT is taken over only from Python's
+    default handler.  Outside the main thread this does nothing (Python
+    delivers signals to the main thread only).
+
+    Example
+    -------
+    >>> with terminate_on_signals():
+    ...     pass
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous: dict[int, object] = {}
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None), signal.SIGINT):
+        if sig is None:
+            continue
+        current = signal.getsignal(sig)
+        if current is signal.SIG_IGN:
+            continue
+        if sig == signal.SIGINT and current is not signal.default_int_handler:
+            continue
+        previous[sig] = current
+        signal.signal(sig, _on_signal)
+    _STATE.installed += 1
+    try:
+        yield
+    finally:
+        _STATE.installed -= 1
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if not _STATE.installed:
+            _STATE.raised = False
+            _STATE.pending = None
+
+
+@contextlib.contextmanager
+def _deferred_signals() -> Iterator[None]:
+    """Hold a signal back while a few renames must all happen (raised after them)."""
+    _STATE.deferring += 1
+    try:
+        yield
+    finally:
+        _STATE.deferring -= 1
+    if not _STATE.deferring and _STATE.pending is not None and not _STATE.raised:
+        signum, _STATE.pending = _STATE.pending, None
+        _STATE.raised = True
+        raise Terminated(signum)
+
+
+# --------------------------------------------------------------------------- outputs
+
+_WRITE_ERRNOS = {
+    errno.ENOSPC: "no space left on device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.EFBIG: "file too large",
+    errno.ENAMETOOLONG: "file name too long",
+    errno.EIO: "input/output error",
+    errno.ENOTDIR: "a parent is not a folder",
+    errno.EISDIR: "is a folder",
+}
+
+
+def _write_error(exc: OSError, target: Path, tmp: Path | None = None) -> InputError | None:
+    """The one-line error for an OSError met while writing ``target``, else None.
+
+    Only errors about writing are converted: an OSError about another file
+    (an input read inside the ``with`` block) is left as it is.
+    """
+    reason = _WRITE_ERRNOS.get(exc.errno)
+    if reason is None:
+        return None
+    name = getattr(exc, "filename", None)
+    if name is not None and not isinstance(name, int):
+        n = os.path.abspath(os.fsdecode(name))
+        ours = [os.path.abspath(p) for p in (target, _final_location(target), tmp) if p]
+        if not any(n == p or p.startswith(n + os.sep) or n.startswith(p + os.sep) for p in ours):
+            return None
+    return InputError(f"{reason} writing {target}")
+
+
+def _final_location(target: Path) -> Path:
+    """Where the bytes go: through a symbolic link to the file it names."""
+    return Path(os.path.realpath(target)) if target.is_symlink() else target
+
+
+def _temp_name(folder: Path, final: Path, suffix: str) -> Path:
+    # The stem is cut so that the temporary name is never longer than a
+    # name the target itself could have.
+    return folder / f".{final.stem[:100]}.{secrets.token_hex(4)}.part{suffix}"
 
 
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
 
-    An exception (or an interrupt) removes the temporary file, so a partial
-    file never appears under the target name.
+    An exception, an interrupt, or (inside :func:`terminate_on_signals`)
+    SIGTERM/SIGHUP removes the temporary file, so a partial file never
+    appears under the target name and none is left beside it.  An existing
+    ``target`` is replaced; the new file has the permissions the umask gives
+    (the temporary file is created ``0o666 & ~umask`` by the kernel).  A
+    symbolic link at ``target`` is kept and the file it points to replaced.
+    An OSError about the write (full disk, read-only file system, no
+    permission, name too long) becomes a one-line :class:`InputError`
+    naming ``target``.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> with atomic_path(folder / "a.txt") as tmp:
+    ...     _ = tmp.write_text("whole")
+    >>> (folder / "a.txt").read_text()
+    'whole'
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{target.stem}.", suffix=f".part{target.suffix}", dir=target.parent
-    )
-    os.close(fd)
-    tmp = Path(tmp)
+    final = _final_location(target)
+    if final.is_dir():
+        raise InputError(f"{target}: is a folder; give a file name")
+    tmp: Path | None = None
     try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(100):
+            tmp = _temp_name(final.parent, final, final.suffix)
+            try:
+                fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+            except FileExistsError:
+                tmp = None
+                continue
+            os.close(fd)
+            break
         yield tmp
-        os.replace(tmp, target)
+        os.replace(tmp, final)
+        tmp = None
+    except OSError as exc:
+        err = _write_error(exc, target, tmp)
+        if err is None:
+            raise
+        raise err from None
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+
+
+def _replaceable_folder_error(folder: Path, shown: Path) -> InputError | None:
+    """Why ``folder`` may not be replaced by a folder output, or None."""
+    if not folder.exists():
+        return None
+    if not folder.is_dir():
+        return InputError(f"{shown}: exists and is not a folder")
+    names = sorted(os.listdir(folder))
+    if not names or OUTPUT_MARKER in names:
+        return None
+    return InputError(
+        f"{shown}: the folder exists and holds {len(names)} entries facedetail did not "
+        f"write (e.g. {names[0]}); remove it or choose another folder"
+    )
+
+
+@contextlib.contextmanager
+def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary folder beside ``target``; it becomes ``target`` when complete.
+
+    For outputs of several files (a report, inspection pictures, frames):
+    they appear all together or not at all.  On success an existing
+    ``target`` folder is set aside, the new one renamed in and the old one
+    removed (signals are held back during these steps); on any exception or
+    signal the temporary folder is removed and ``target`` is untouched.
+    Only an empty folder or one written by facedetail (holding
+    :data:`OUTPUT_MARKER`, which this writes) is replaced: any other
+    existing folder is refused with :class:`InputError` before any work.  A
+    symbolic link at ``target`` is kept and the folder it points to replaced.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> with atomic_dir(folder / "frames") as tmp:
+    ...     _ = (tmp / "0.txt").write_text("0")
+    >>> sorted(p.name for p in (folder / "frames").iterdir())
+    ['.facedetail-output', '0.txt']
+    """
+    target = Path(target)
+    final = _final_location(target)
+    err = _replaceable_folder_error(final, target)
+    if err is not None:
+        raise err
+    tmp: Path | None = None
+    aside: Path | None = None
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(100):
+            tmp = _temp_name(final.parent, final, "")
+            try:
+                os.mkdir(tmp, 0o777)
+            except FileExistsError:
+                tmp = None
+                continue
+            break
+        (tmp / OUTPUT_MARKER).write_text("written by facedetail: may be replaced by it\n")
+        yield tmp
+        with _deferred_signals():
+            err = _replaceable_folder_error(final, target)
+            if err is not None:
+                raise err
+            if final.exists():
+                aside = _temp_name(final.parent, final, ".old")
+                os.rename(final, aside)
+            os.rename(tmp, final)
+            tmp = None
+            if aside is not None:
+                shutil.rmtree(aside, ignore_errors=True)
+                aside = None
+    except OSError as exc:
+        err = _write_error(exc, target, tmp)
+        if err is None:
+            raise
+        raise err from None
+    finally:
+        if aside is not None and not final.exists():
+            with contextlib.suppress(OSError):
+                os.rename(aside, final)  # put the old folder back
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _nearest_existing(path: Path) -> Path:
+    path = Path(os.path.abspath(path))
+    while not os.path.lexists(path):
+        path = path.parent
+    return path
+
+
+def check_output(
+    output: str | os.PathLike,
+    inputs: Iterable[str | os.PathLike | None] = (),
+    suffixes: Sequence[str] | None = None,
+    what: str = "output",
+    kind: Literal["file", "dir"] = "file",
+) -> Path:
+    """Refuse, before any work, an output that would destroy an input or cannot be written.
+
+    Parameters
+    ----------
+    output : str or PathLike
+        The file (or, with ``kind="dir"``, folder) to be written.
+    inputs : iterable of path or None
+        Every file or folder the command reads (None entries are skipped).
+        An output that is one of them (the same file by device and inode,
+        so also through symbolic and hard links) is refused; a folder
+        output must also not hold any of them.
+    suffixes : sequence of str, optional
+        Allowed suffixes (lower case, with the dot), e.g. ``(".fdm",)``.
+    what : str
+        What the output is, for the messages ("model", "track", ...).
+    kind : {"file", "dir"}
+        A file output may not be an existing folder; a folder output may
+        replace only a folder :func:`atomic_dir` may replace.
+
+    Returns
+    -------
+    Path
+        ``output`` as a Path.
+
+    Raises
+    ------
+    InputError
+        One line naming the path: the output is an input, has the wrong
+        suffix, is a folder (or for ``kind="dir"`` a file or a foreign
+        folder), lies under a file, its folder cannot be written, or its
+        name is too long.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> clip = Path(tempfile.mkdtemp()) / "c.mp4"
+    >>> _ = clip.write_bytes(b"")
+    >>> check_output(clip, [clip], (".fdm",), "model")
+    Traceback (most recent call last):
+    ...
+    facedetail.errors.InputError: ...c.mp4: the model must end in .fdm
+    """
+    out = Path(output)
+    if not str(output):
+        raise InputError(f"the {what} name is empty")
+    if suffixes is not None and out.suffix.lower() not in tuple(s.lower() for s in suffixes):
+        raise InputError(f"{out}: the {what} must end in {' or '.join(suffixes)}")
+    final = _final_location(out)
+    ancestor = _nearest_existing(final)
+    try:
+        name_max = os.pathconf(ancestor if ancestor.is_dir() else ancestor.parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    for part in Path(os.path.abspath(final)).parts:
+        size = len(os.fsencode(part))
+        if size > name_max:
+            raise InputError(
+                f"{out}: the name {part[:24]}... is too long ({size} bytes; "
+                f"this file system allows {name_max})"
+            )
+    if len(os.fsencode(os.path.abspath(final))) >= 4096:
+        raise InputError(f"{out}: the path is too long")
+    for inp in inputs:
+        if inp is None or not str(inp):
+            continue
+        inp = Path(inp)
+        if not inp.exists():
+            continue
+        if final.exists() and os.path.samefile(final, inp):
+            raise InputError(
+                f"{out}: is the input {inp} (the same file); writing it would destroy the "
+                f"input: choose another {what} name"
+            )
+        if kind == "dir":
+            real_out, real_in = os.path.realpath(final), os.path.realpath(inp)
+            if real_in == real_out or real_in.startswith(real_out.rstrip(os.sep) + os.sep):
+                raise InputError(
+                    f"{out}: holds the input {inp}; replacing the folder would destroy it: "
+                    f"choose another {what} folder"
+                )
+    if kind == "file":
+        if final.is_dir():
+            raise InputError(f"{out}: is a folder; the {what} must be a file name")
+    else:
+        err = _replaceable_folder_error(final, out)
+        if err is not None:
+            raise err
+    if not ancestor.is_dir():
+        raise InputError(f"{out}: cannot be created: {ancestor} is a file, not a folder")
+    probe = ancestor / f".facedetail-probe.{secrets.token_hex(4)}"
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+    except OSError as exc:
+        reason = _WRITE_ERRNOS.get(exc.errno, os.strerror(exc.errno or 0).lower())
+        raise InputError(f"{out}: cannot write in the folder {ancestor} ({reason})") from None
+    with contextlib.suppress(OSError):
+        probe.unlink()
+    return out
+
+
+# --------------------------------------------------------------------------- frames
 
 
 @dataclass
@@ -101,20 +542,42 @@ class FrameSource:
         return len(self.names)
 
     def iter_frames(self) -> Iterator[np.ndarray]:
-        """Every frame in order, RGB uint8 (H, W, 3), C-contiguous."""
+        """Every frame in order, RGB uint8 (H, W, 3), C-contiguous.
+
+        A frame whose size differs from :attr:`size` (the file changed since
+        it was opened) is an :class:`InputError` naming it.
+        """
         if self.kind == "images":
             for f in self.files:
-                yield _read_image(f)
+                img = _read_image(f)
+                if img.shape[:2] != tuple(self.size):
+                    raise InputError(
+                        f"{f}: is {img.shape[1]}x{img.shape[0]}, the other images "
+                        f"{self.size[1]}x{self.size[0]}"
+                    )
+                yield img
             return
         import av
 
+        count = 0
         with av.open(str(self.path)) as container:
             for frame in container.decode(video=0):
+                if count >= len(self.names):
+                    return
+                if (frame.height, frame.width) != tuple(self.size):
+                    raise InputError(
+                        f"{self.path}: frame {count} is {frame.width}x{frame.height}, the "
+                        f"earlier frames {self.size[1]}x{self.size[0]}"
+                    )
                 yield np.ascontiguousarray(frame.to_ndarray(format="rgb24"))
+                count += 1
 
     def read(self, indices: Sequence[int]) -> list[np.ndarray]:
         """The frames at ``indices`` (in the order given)."""
         wanted = {int(i) for i in indices}
+        bad = [i for i in wanted if not 0 <= i < len(self)]
+        if bad:
+            raise InputError(f"{self.path}: no frame {min(bad)}: it has {len(self)} frames")
         got: dict[int, np.ndarray] = {}
         if self.kind == "images":
             got = {i: _read_image(self.files[i]) for i in wanted}
@@ -124,27 +587,64 @@ class FrameSource:
                     got[i] = frame
                 if len(got) == len(wanted):
                     break
+        missing = sorted(wanted - set(got))
+        if missing:
+            raise InputError(f"{self.path}: frame {missing[0]} could not be read")
         return [got[int(i)] for i in indices]
 
 
-def _read_image(path: Path) -> np.ndarray:
-    import imageio.v3 as iio
+def _open_image(path: Path):
+    """``PIL.Image.open`` with every failure as one line naming the file."""
+    from PIL import Image, UnidentifiedImageError
 
     try:
-        img = iio.imread(path)
-    except Exception as exc:
-        raise InputError(f"{path}: not a readable image ({exc.__class__.__name__})") from None
-    if img.ndim == 2:
-        img = np.stack([img] * 3, axis=-1)
-    if img.ndim != 3 or img.shape[2] not in (3, 4):
-        raise InputError(f"{path}: unsupported image layout {img.shape}")
-    if img.dtype != np.uint8:
-        scale = 255.0 / np.iinfo(img.dtype).max if img.dtype.kind in "ui" else 255.0
-        img = np.clip(img.astype(np.float64) * scale, 0, 255).astype(np.uint8)
-    return np.ascontiguousarray(img[..., :3])
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            return Image.open(path)
+    except UnidentifiedImageError:
+        raise InputError(f"{path}: not a readable image (not an image file)") from None
+    except (Image.DecompressionBombWarning, Image.DecompressionBombError):
+        raise InputError(
+            f"{path}: not a readable image (more than {Image.MAX_IMAGE_PIXELS} pixels)"
+        ) from None
+    except OSError as exc:
+        raise InputError(f"{path}: not a readable image ({exc})") from None
+
+
+def _read_image(path: Path) -> np.ndarray:
+    """An image as RGB uint8 (H, W, 3), whatever its mode.
+
+    Read through Pillow and converted by it: CMYK (JPEGs from print
+    workflows) and palette images become true RGB (taking the first three
+    channels of CMYK gave a colour negative); 16-bit images are scaled to 8
+    bits; floating-point images are taken as 0..1; alpha is dropped.
+    """
+    img = _open_image(path)
+    try:
+        with img:
+            img.load()
+            mode = img.mode
+            if mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
+                raw = np.asarray(img, dtype=np.float64) * (255.0 / 65535.0)
+                gray = np.clip(np.rint(raw), 0, 255).astype(np.uint8)
+                out = np.stack([gray] * 3, axis=-1)
+            elif mode == "F":
+                raw = np.nan_to_num(np.asarray(img, dtype=np.float64)) * 255.0
+                gray = np.clip(np.rint(raw), 0, 255).astype(np.uint8)
+                out = np.stack([gray] * 3, axis=-1)
+            else:
+                out = np.asarray(img.convert("RGB"))
+    except InputError:
+        raise
+    except (OSError, ValueError, SyntaxError) as exc:
+        raise InputError(f"{path}: not a readable image ({exc})") from None
+    if out.ndim != 3 or out.shape[2] != 3 or out.dtype != np.uint8:
+        raise InputError(f"{path}: unsupported image layout {out.shape} {out.dtype}")
+    return np.ascontiguousarray(out)
 
 
 def _open_video(path: Path) -> FrameSource:
+    """Scan the video once: frame count, one size for all frames (refused otherwise), fps."""
     import av
 
     try:
@@ -156,8 +656,15 @@ def _open_video(path: Path) -> FrameSource:
             count = 0
             size = None
             for frame in container.decode(video=0):
+                shape = (frame.height, frame.width)
                 if size is None:
-                    size = (frame.height, frame.width)
+                    size = shape
+                elif shape != size:
+                    raise InputError(
+                        f"{path}: frame {count} is {shape[1]}x{shape[0]}, the earlier frames "
+                        f"{size[1]}x{size[0]}: the resolution changes midway (facedetail "
+                        "needs one size)"
+                    )
                 count += 1
     except InputError:
         raise
@@ -165,6 +672,8 @@ def _open_video(path: Path) -> FrameSource:
         raise InputError(f"{path}: not a readable video ({exc.__class__.__name__})") from None
     if count == 0 or size is None:
         raise InputError(f"{path}: the video has no frames")
+    if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        fps = 30.0
     return FrameSource(path, "video", [f"frame {i}" for i in range(count)], fps, size)
 
 
@@ -172,15 +681,10 @@ def _open_folder(path: Path) -> FrameSource:
     files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not files:
         raise InputError(f"{path}: no images in the folder ({', '.join(IMAGE_SUFFIXES)})")
-    import imageio.v3 as iio
-
     size = None
     for f in files:
-        try:
-            props = iio.improps(f)
-        except Exception as exc:
-            raise InputError(f"{f}: not a readable image ({exc.__class__.__name__})") from None
-        shape = tuple(props.shape[:2])
+        with _open_image(f) as img:
+            shape = (img.height, img.width)
         if size is None:
             size = shape
         elif shape != size:
@@ -197,8 +701,16 @@ def open_source(path: str | os.PathLike) -> FrameSource:
     Raises
     ------
     InputError
-        If the path does not exist or is neither a readable video nor a folder
-        of images of one size.
+        If the path does not exist or is neither a readable video of one
+        resolution nor a folder of readable images of one size (a bad image
+        is named by its file).
+
+    Example
+    -------
+    >>> open_source("/no/such/clip.mp4")
+    Traceback (most recent call last):
+    ...
+    facedetail.errors.InputError: /no/such/clip.mp4: no such file or folder
     """
     path = Path(path)
     if not path.exists():
@@ -209,6 +721,9 @@ def open_source(path: str | os.PathLike) -> FrameSource:
         img = _read_image(path)
         return FrameSource(path.parent, "images", [path.name], 30.0, img.shape[:2], [path])
     return _open_video(path)
+
+
+# --------------------------------------------------------------------------- tracks
 
 
 @dataclass
@@ -247,127 +762,442 @@ class Track:
         return int(self.points.shape[1])
 
 
-def _check_points(points: np.ndarray, path: Path, frames: np.ndarray) -> None:
-    bad = np.argwhere(~np.isfinite(points).all(axis=-1))
+def _check_points(
+    points: np.ndarray, path: Path, frames: np.ndarray, found: np.ndarray | None = None
+) -> None:
+    """NaN or absurd coordinates in a found row: an error naming frame and point."""
+    rows = np.ones(len(points), bool) if found is None else np.asarray(found, bool)
+    with np.errstate(invalid="ignore"):
+        bad = np.argwhere(~np.isfinite(points).all(axis=-1) & rows[:, None])
     if len(bad):
         row, point = bad[0]
         raise InputError(
             f"{path}: point {point} of frame {frames[row]} is not a number "
             f"({len(bad)} such points in all)"
         )
+    with np.errstate(invalid="ignore"):
+        far = np.argwhere((np.abs(points) > MAX_COORDINATE).any(axis=-1) & rows[:, None])
+    if len(far):
+        row, point = far[0]
+        x, y = points[row, point]
+        raise InputError(
+            f"{path}: point {point} of frame {frames[row]} is at ({x:g}, {y:g}), beyond "
+            f"±{MAX_COORDINATE:g} pixels"
+        )
+
+
+def _check_frames(frames: np.ndarray, path: Path, where: list[str]) -> None:
+    """Distinct frame numbers; ``where[i]`` names row i ("line 3", "frames[2]")."""
+    first: dict[int, int] = {}
+    for i, f in enumerate(frames.tolist()):
+        if f in first:
+            raise InputError(
+                f"{path}: frame {f} appears twice, on {where[first[f]]} and {where[i]}"
+            )
+        first[f] = i
+
+
+def _frame_number(value: float, path: Path, where: str) -> int:
+    if not math.isfinite(value) or value != int(value):
+        raise InputError(f"{path}: frame {value:g} on {where} is not a whole number")
+    if value < 0:
+        raise InputError(f"{path}: frame {int(value)} on {where} is negative")
+    if value > MAX_FRAME:
+        raise InputError(f"{path}: frame {int(value)} on {where} is beyond any clip")
+    return int(value)
+
+
+def _read_text(path: Path, what: str) -> str:
+    data = path.read_bytes()
+    if b"\0" in data:
+        raise InputError(f"{path}: not a text file (it holds binary data); expected {what}")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise InputError(
+            f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); "
+            f"save the {what} as UTF-8"
+        ) from None
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
 
 
 def _read_csv(path: Path) -> Track:
+    text = _read_text(path, "CSV")
+    try:
+        parsed = [(n, row) for n, row in enumerate(csv.reader(_stdio.StringIO(text)), 1) if row]
+    except csv.Error as exc:
+        raise InputError(f"{path}: not a readable CSV file ({exc})") from None
+    parsed = [(n, row) for n, row in parsed if any(c.strip() for c in row)]
+    if parsed and not any(_is_number(c) for c in parsed[0][1] if c.strip()):
+        header_line, header = parsed.pop(0)
+        if parsed and len(header) != len(parsed[0][1]):
+            raise InputError(
+                f"{path}: the header on line {header_line} has {len(header)} columns, "
+                f"line {parsed[0][0]} {len(parsed[0][1])}"
+            )
+    if not parsed:
+        raise InputError(f"{path}: no rows of points")
+    first_line, first_row = parsed[0]
+    width = len(first_row)
+    if (width - 1) % 2 or width < 7:
+        raise InputError(
+            f"{path}: line {first_line} has {width} columns; a row must be "
+            "frame,x0,y0,x1,y1,... (at least 3 points)"
+        )
     rows: list[list[float]] = []
-    with open(path, newline="") as fh:
-        for line_no, row in enumerate(csv.reader(fh), start=1):
-            if not row or all(not c.strip() for c in row):
+    frames: list[int] = []
+    for n, row in parsed:
+        if len(row) != width:
+            raise InputError(
+                f"{path}: line {n} has {(len(row) - 1) / 2:g} points, "
+                f"line {first_line} has {(width - 1) // 2}"
+            )
+        values = []
+        for col, cell in enumerate(row, 1):
+            cell = cell.strip()
+            if not cell:
+                if col == 1:
+                    raise InputError(f"{path}: line {n} has no frame number")
+                values.append(np.nan)
                 continue
             try:
-                values = [float(c) if c.strip() else np.nan for c in row]
+                values.append(float(cell))
             except ValueError:
-                if rows:
-                    raise InputError(f"{path}: line {line_no} is not numbers") from None
-                continue  # header
-            rows.append(values)
-    if not rows:
-        raise InputError(f"{path}: no rows of points")
-    widths = {len(r) for r in rows}
-    first = len(rows[0])
-    if (first - 1) % 2 or first < 7:
-        raise InputError(f"{path}: a row must be frame,x0,y0,x1,y1,... (at least 3 points)")
-    if len(widths) > 1:
-        bad = next(i for i, r in enumerate(rows) if len(r) != first)
-        raise InputError(
-            f"{path}: row {bad + 1} has {(len(rows[bad]) - 1) / 2:g} points, "
-            f"the first row {(first - 1) // 2}"
-        )
-    data = np.array(rows)
-    frames = data[:, 0].astype(int)
-    points = data[:, 1:].reshape(len(rows), -1, 2)
-    _check_points(points, path, frames)
-    return Track(points, np.ones(len(points), bool), source=str(path), frames=frames)
+                raise InputError(
+                    f"{path}: line {n}, column {col}: {cell[:20]!r} is not a number"
+                ) from None
+        frames.append(_frame_number(values[0], path, f"line {n}"))
+        rows.append(values[1:])
+    frame_arr = np.array(frames, dtype=np.int64)
+    _check_frames(frame_arr, path, [f"line {n}" for n, _ in parsed])
+    points = np.array(rows, dtype=np.float64).reshape(len(rows), -1, 2)
+    _check_points(points, path, frame_arr)
+    return Track(points, np.ones(len(points), bool), source=str(path), frames=frame_arr)
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 def _read_json(path: Path) -> Track:
+    text = _read_text(path, "JSON")
     try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
     if not isinstance(doc, dict) or "points" not in doc:
         raise InputError(f"{path}: expected an object with a 'points' list")
     rows = doc["points"]
     if not isinstance(rows, list) or not rows:
         raise InputError(f"{path}: 'points' must be a non-empty list of frames")
-    counts = [len(r) if isinstance(r, list) else -1 for r in rows]
-    if counts[0] < 3:
-        raise InputError(f"{path}: a frame needs at least 3 points")
-    if any(c != counts[0] for c in counts):
-        bad = next(i for i, c in enumerate(counts) if c != counts[0])
-        raise InputError(f"{path}: frame {bad} has {counts[bad]} points, frame 0 {counts[0]}")
-    try:
-        points = np.array(
-            [[[np.nan if v is None else float(v) for v in p] for p in r] for r in rows]
+
+    frames_doc = doc.get("frames")
+    if frames_doc is None:
+        frames = np.arange(len(rows))
+    else:
+        if not isinstance(frames_doc, list):
+            raise InputError(f"{path}: 'frames' must be a list of frame numbers")
+        if len(frames_doc) != len(rows):
+            raise InputError(
+                f"{path}: 'frames' has {len(frames_doc)} entries, 'points' {len(rows)}"
+            )
+        values = []
+        for i, f in enumerate(frames_doc):
+            if not _is_real(f):
+                raise InputError(f"{path}: frames[{i}] is {json.dumps(f)[:20]}, not a number")
+            values.append(_frame_number(float(f), path, f"frames[{i}]"))
+        frames = np.array(values, dtype=np.int64)
+        _check_frames(frames, path, [f"frames[{i}]" for i in range(len(frames))])
+
+    n_points = None
+    found = np.ones(len(rows), bool)
+    for r, row in enumerate(rows):
+        if row is None:
+            found[r] = False
+            continue
+        if not isinstance(row, list):
+            raise InputError(f"{path}: frame {frames[r]} must be a list of [x, y] points")
+        if n_points is None:
+            n_points = len(row)
+            if n_points < 3:
+                raise InputError(f"{path}: a frame needs at least 3 points")
+            first = r
+        elif len(row) != n_points:
+            raise InputError(
+                f"{path}: frame {frames[r]} has {len(row)} points, frame {frames[first]} {n_points}"
+            )
+        for p, pt in enumerate(row):
+            if not (isinstance(pt, list) and len(pt) == 2):
+                raise InputError(f"{path}: point {p} of frame {frames[r]} must be [x, y]")
+            if not all(_is_real(v) or v is None for v in pt):
+                raise InputError(
+                    f"{path}: point {p} of frame {frames[r]} must be [x, y] numbers, "
+                    f"got {json.dumps(pt)[:30]}"
+                )
+    if n_points is None:
+        raise InputError(f"{path}: every frame of 'points' is null")
+    points = np.full((len(rows), n_points, 2), np.nan)
+    for r, row in enumerate(rows):
+        if row is not None:
+            points[r] = [[np.nan if v is None else float(v) for v in pt] for pt in row]
+    _check_points(points, path, frames, found)
+
+    fps = doc.get("fps", 30.0)
+    if not _is_real(fps) or not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise InputError(
+            f"{path}: 'fps' must be a number in (0, {MAX_FPS:g}], got {json.dumps(fps)[:20]}"
         )
-    except (TypeError, ValueError):
-        raise InputError(f"{path}: every point must be [x, y] numbers") from None
-    if points.ndim != 3 or points.shape[2] != 2:
-        raise InputError(f"{path}: every point must be [x, y]")
-    frames = np.asarray(doc.get("frames", range(len(points))), dtype=int)
-    if len(frames) != len(points):
-        raise InputError(f"{path}: 'frames' has {len(frames)} entries, 'points' {len(points)}")
-    _check_points(points, path, frames)
     stable = doc.get("stable")
+    if stable is not None:
+        if not isinstance(stable, list) or not all(
+            isinstance(i, int) and not isinstance(i, bool) for i in stable
+        ):
+            raise InputError(f"{path}: 'stable' must be a list of point indices")
+        bad = [i for i in stable if not 0 <= i < n_points]
+        if bad:
+            raise InputError(
+                f"{path}: 'stable' names point {bad[0]}, but frames have {n_points} points"
+            )
+        if len(set(stable)) != len(stable) or len(stable) < 2:
+            raise InputError(f"{path}: 'stable' must name at least 2 distinct points")
+        stable = tuple(stable)
+    frame_size = doc.get("frame_size")
+    if frame_size is not None:
+        if not (
+            isinstance(frame_size, list)
+            and len(frame_size) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in frame_size)
+        ):
+            raise InputError(f"{path}: 'frame_size' must be [height, width], positive integers")
+        frame_size = (frame_size[0], frame_size[1])
     return Track(
         points,
-        np.ones(len(points), bool),
-        float(doc.get("fps", 30.0)),
+        found,
+        float(fps),
+        frame_size,
         source=str(path),
         frames=frames,
-        stable=tuple(int(i) for i in stable) if stable is not None else None,
+        stable=stable,
     )
+
+
+def _read_npz(path: Path) -> Track:
+    import zipfile
+
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    if magic != b"PK\x03\x04":
+        raise InputError(f"{path}: not a facedetail track (not an .npz archive)")
+
+    def fail(why: str) -> InputError:
+        return InputError(f"{path}: not a facedetail track ({why})")
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            entries = {k: z[k] for k in z.files}
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise fail("it holds Python objects, which are not read for safety") from None
+        raise fail(str(exc)) from None
+    except (OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise fail(f"a damaged archive: {exc}") from None
+    for key in ("points", "found", "fps"):
+        if key not in entries:
+            raise fail(f"no '{key}' entry")
+    points, found, fps = entries["points"], entries["found"], entries["fps"]
+    if points.ndim != 3 or points.shape[2] != 2 or points.dtype.kind not in "fiu":
+        raise fail(f"'points' is {points.dtype} {points.shape}, expected float (N, P, 2)")
+    if len(points) == 0 or points.shape[1] < 3:
+        raise fail(f"'points' is {points.shape}: at least 1 frame of 3 points needed")
+    if found.shape != (len(points),) or found.dtype != bool:
+        raise fail(f"'found' is {found.dtype} {found.shape}, expected bool ({len(points)},)")
+    if fps.shape != () or fps.dtype.kind not in "fiu" or not (0 < float(fps) <= MAX_FPS):
+        raise fail(f"'fps' must be one number in (0, {MAX_FPS:g}]")
+    frame_size = None
+    if "frame_size" in entries:
+        fs = entries["frame_size"]
+        if fs.shape != (2,) or fs.dtype.kind not in "iu" or (fs < 0).any():
+            raise fail("'frame_size' must be two integers (height, width)")
+        if (fs > 0).all():
+            frame_size = (int(fs[0]), int(fs[1]))
+        elif (fs != 0).any():
+            raise fail(f"'frame_size' is {fs.tolist()}")
+    frames = np.arange(len(points))
+    if "frames" in entries:
+        frames = entries["frames"]
+        if frames.shape != (len(points),) or frames.dtype.kind not in "iu" or (frames < 0).any():
+            raise fail(f"'frames' must be {len(points)} integers >= 0")
+        frames = frames.astype(np.int64)
+        _check_frames(frames, path, [f"row {i}" for i in range(len(frames))])
+    stable = None
+    if "stable" in entries:
+        st = entries["stable"]
+        n = points.shape[1]
+        if st.ndim != 1 or st.dtype.kind not in "iu" or ((st < 0) | (st >= n)).any():
+            raise fail(f"'stable' must be point indices in [0, {n})")
+        if len(np.unique(st)) != len(st) or len(st) < 2:
+            raise fail("'stable' must name at least 2 distinct points")
+        stable = tuple(int(i) for i in st)
+    source = ""
+    if "source" in entries:
+        src = entries["source"]
+        if src.shape != () or src.dtype.kind != "U":
+            raise fail("'source' must be a string")
+        source = str(src)
+    points = points.astype(np.float64)
+    _check_points(points, path, frames, found)
+    return Track(points, found, float(fps), frame_size, source, stable, frames)
 
 
 def read_track(path: str | os.PathLike) -> Track:
     """Read control points from a track (``.npz``) or marker file (``.csv``/``.json``).
 
-    Raises
-    ------
-    InputError
-        On a missing or malformed file, NaN points in a marker file, or rows
-        with different point counts.
+    Everything is validated before it is used (see the module docstring for
+    the formats): a malformed file is one :class:`InputError` line naming
+    the file and, where it applies, the line, frame and point.
+
+    Example
+    -------
+    >>> read_track("/no/such/points.csv")
+    Traceback (most recent call last):
+    ...
+    facedetail.errors.InputError: /no/such/points.csv: no such file
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     suffix = path.suffix.lower()
-    if suffix == ".csv":
-        return _read_csv(path)
-    if suffix == ".json":
-        return _read_json(path)
-    if suffix == ".npz":
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                points = z["points"].astype(np.float64)
-                found = z["found"].astype(bool)
-                frame_size = tuple(int(v) for v in z["frame_size"]) if "frame_size" in z else None
-                return Track(points, found, float(z["fps"]), frame_size, str(z["source"]))
-        except (KeyError, ValueError, OSError) as exc:
-            raise InputError(f"{path}: not a facedetail track ({exc})") from None
+    try:
+        if suffix == ".csv":
+            return _read_csv(path)
+        if suffix == ".json":
+            return _read_json(path)
+        if suffix == ".npz":
+            return _read_npz(path)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     raise InputError(f"{path}: unknown point file type (use .npz, .csv or .json)")
 
 
-def write_track(path: str | os.PathLike, track: Track) -> None:
-    """Write a track as ``.npz`` (atomically)."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(
-            fh,
-            points=track.points,
-            found=track.found,
-            fps=track.fps,
-            frame_size=np.array(track.frame_size or (0, 0)),
-            source=track.source,
+def match_frame_size(
+    track: Track, source: FrameSource, points_path: str | os.PathLike | None = None
+) -> None:
+    """Refuse a track made for frames of another size than ``source``'s.
+
+    A track or marker file that records its frame size (``.npz`` and the
+    JSON :func:`write_points` writes) and disagrees with the video is
+    another clip's track: using it would put every point in the wrong place
+    without any error.
+
+    Example
+    -------
+    >>> t = Track(np.zeros((1, 3, 2)), np.ones(1, bool), frame_size=(480, 640), source="t.npz")
+    >>> s = FrameSource(Path("c.mp4"), "video", ["frame 0"], 30.0, (720, 1280))
+    >>> try:
+    ...     match_frame_size(t, s)
+    ... except InputError as exc:
+    ...     print(exc)
+    t.npz: the points are for 640x480 frames, but c.mp4 is 1280x720 (a track of another clip?)
+    """
+    if track.frame_size is None:
+        return
+    have = tuple(int(v) for v in track.frame_size)
+    want = tuple(int(v) for v in source.size)
+    if have != want:
+        name = points_path if points_path is not None else track.source
+        raise InputError(
+            f"{name}: the points are for {have[1]}x{have[0]} frames, but {source.path} is "
+            f"{want[1]}x{want[0]} (a track of another clip?)"
         )
+
+
+def write_track(path: str | os.PathLike, track: Track) -> None:
+    """Write a track as ``.npz`` (atomically).
+
+    An unknown frame size is left out (not written as (0, 0)), and read
+    back as None.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> out = Path(tempfile.mkdtemp()) / "t.npz"
+    >>> write_track(out, Track(np.zeros((2, 3, 2)), np.ones(2, bool)))
+    >>> read_track(out).frame_size is None
+    True
+    """
+    arrays = {
+        "points": np.asarray(track.points, dtype=np.float64),
+        "found": np.asarray(track.found, dtype=bool),
+        "fps": np.float64(track.fps),
+        "source": np.str_(track.source),
+        "frames": np.asarray(track.frames, dtype=np.int64),
+    }
+    if track.frame_size is not None:
+        arrays["frame_size"] = np.array(track.frame_size, dtype=np.int64)
+    if track.stable is not None:
+        arrays["stable"] = np.array(track.stable, dtype=np.int64)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+
+
+def write_points(path: str | os.PathLike, track: Track) -> None:
+    """Write a track as ``.npz``, ``.csv`` or ``.json``, by the suffix of ``path``.
+
+    CSV and JSON hold the found frames only, coordinates to 3 decimals:
+    CSV ``frame,x0,y0,...`` (frame ``%d``, coordinates ``%.3f``); JSON
+    ``{"frames", "fps", "points"}`` plus ``frame_size`` when known and
+    ``stable`` when set.  :func:`read_track` reads every one back.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> out = Path(tempfile.mkdtemp()) / "p.json"
+    >>> write_points(out, Track(np.ones((2, 3, 2)), np.array([True, False])))
+    >>> read_track(out).frames.tolist()
+    [0]
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        write_track(path, track)
+        return
+    if suffix not in TRACK_SUFFIXES:
+        raise InputError(f"{path}: the track file must end in {', '.join(TRACK_SUFFIXES)}")
+    rows = np.flatnonzero(track.found)
+    frames = np.asarray(track.frames)[rows]
+    with atomic_path(path) as tmp:
+        if suffix == ".json":
+            doc: dict = {
+                "frames": frames.tolist(),
+                "fps": track.fps,
+                "points": np.round(track.points[rows], 3).tolist(),
+            }
+            if track.frame_size is not None:
+                doc["frame_size"] = [int(v) for v in track.frame_size]
+            if track.stable is not None:
+                doc["stable"] = [int(i) for i in track.stable]
+            tmp.write_text(json.dumps(doc))
+        else:
+            header = "frame," + ",".join(f"x{i},y{i}" for i in range(track.n_points))
+            data = np.column_stack([frames, track.points[rows].reshape(len(rows), -1)])
+            np.savetxt(
+                tmp,
+                data,
+                delimiter=",",
+                header=header,
+                comments="",
+                fmt=["%d"] + ["%.3f"] * (data.shape[1] - 1),
+            )
 
 
 def write_video(
@@ -392,14 +1222,23 @@ def write_video(
     -------
     int
         Number of frames written.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> out = Path(tempfile.mkdtemp()) / "v.mp4"
+    >>> write_video(out, [np.zeros((8, 8, 3), np.uint8)] * 2, 25.0)
+    2
     """
     from fractions import Fraction
 
     import av
 
+    if Path(path).suffix.lower() not in VIDEO_OUTPUT_SUFFIXES:
+        raise InputError(f"{path}: the video must end in {', '.join(VIDEO_OUTPUT_SUFFIXES)}")
     count = 0
     with atomic_path(path) as tmp:
-        with av.open(str(tmp), mode="w") as container:
+        with av.open(str(tmp), mode="w", format=None) as container:
             stream = None
             for frame in frames:
                 frame = np.asarray(frame, dtype=np.uint8)
