@@ -254,7 +254,7 @@ def _write_error(exc: OSError, target: Path, tmp: Path | None = None) -> InputEr
 
 def _final_location(target: Path) -> Path:
     """Where the bytes go: through a symbolic link to the file it names."""
-    return Path(os.path.realpath(target)) if target.is_symlink() else target
+    return Path(os.path.realpath(target)) if os.path.islink(target) else target
 
 
 def _temp_name(folder: Path, final: Path, suffix: str) -> Path:
@@ -288,7 +288,7 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     """
     target = Path(target)
     final = _final_location(target)
-    if final.is_dir():
+    if os.path.isdir(final):
         raise InputError(f"{target}: is a folder; give a file name")
     tmp: Path | None = None
     try:
@@ -459,21 +459,22 @@ def check_output(
         raise InputError(f"the {what} name is empty")
     if suffixes is not None and out.suffix.lower() not in tuple(s.lower() for s in suffixes):
         raise InputError(f"{out}: the {what} must end in {' or '.join(suffixes)}")
-    final = _final_location(out)
-    ancestor = _nearest_existing(final)
+    ancestor = _nearest_existing(out)
     try:
         name_max = os.pathconf(ancestor if ancestor.is_dir() else ancestor.parent, "PC_NAME_MAX")
     except (OSError, ValueError):
         name_max = 255
-    for part in Path(os.path.abspath(final)).parts:
+    for part in Path(os.path.abspath(out)).parts:
         size = len(os.fsencode(part))
         if size > name_max:
             raise InputError(
                 f"{out}: the name {part[:24]}... is too long ({size} bytes; "
                 f"this file system allows {name_max})"
             )
-    if len(os.fsencode(os.path.abspath(final))) >= 4096:
+    if len(os.fsencode(os.path.abspath(out))) >= 4096:
         raise InputError(f"{out}: the path is too long")
+    final = _final_location(out)
+    ancestor = _nearest_existing(final)
     for inp in inputs:
         if inp is None or not str(inp):
             continue
