@@ -561,10 +561,21 @@ class FrameSource:
         import av
 
         count = 0
-        with av.open(str(self.path)) as container:
-            for frame in container.decode(video=0):
-                if count >= len(self.names):
+        try:
+            container = av.open(str(self.path))
+        except (av.FFmpegError, OSError) as exc:
+            raise InputError(f"{self.path}: cannot be opened again ({exc})") from None
+        with container:
+            frames = container.decode(video=0)
+            while count < len(self.names):
+                try:
+                    frame = next(frames)
+                except StopIteration:
                     return
+                except av.FFmpegError as exc:
+                    raise InputError(
+                        f"{self.path}: frame {count} cannot be decoded ({exc.__class__.__name__})"
+                    ) from None
                 if (frame.height, frame.width) != tuple(self.size):
                     raise InputError(
                         f"{self.path}: frame {count} is {frame.width}x{frame.height}, the "
