@@ -293,6 +293,13 @@ def test_write_errors_become_one_line_and_leave_nothing(tmp_path):
     # an error about another file (an input read inside the block) is not disguised
     with pytest.raises(PermissionError), atomic_path(target):
         raise PermissionError(errno.EACCES, "Permission denied", "/elsewhere/input.mp4")
+    (tmp_path / "f.txt").write_text("x")
+    with pytest.raises(InputError, match=r"^a parent exists and is not a folder writing .*f.txt"):
+        with atomic_path(tmp_path / "f.txt" / "out.bin"):
+            pass
+    with pytest.raises(InputError, match=r"^a parent is not a folder writing .*f.txt/a/out.bin"):
+        with atomic_dir(tmp_path / "f.txt" / "a" / "out.bin"):
+            pass
     with pytest.raises(InputError, match=r"out.bin: is a folder"):
         (tmp_path / "out.bin").mkdir()
         with atomic_path(target):

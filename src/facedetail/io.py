@@ -231,6 +231,8 @@ _WRITE_ERRNOS = {
     errno.EIO: "input/output error",
     errno.ENOTDIR: "a parent is not a folder",
     errno.EISDIR: "is a folder",
+    errno.EEXIST: "a parent exists and is not a folder",
+    errno.ELOOP: "too many levels of symbolic links",
 }
 
 
