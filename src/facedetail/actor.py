@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 
 from .alignment import (
-    TONE_METHODS,
     align_prototypes,
     face_mask,
     fit_similarity,
@@ -27,6 +29,12 @@ from .statistics import tile_sigma
 __all__ = ["ActorModel", "BuildConfig", "build_actor_model"]
 
 Progress = Callable[[Iterable, str], Iterable]
+
+
+Reference = Literal["mean", "neutral"]
+Tone = Literal["match", "equalize", "none"]
+Correlation = Literal["stacked", "x", "y", "mean"]
+Interpolation = Literal["bicubic", "lanczos", "bilinear"]
 
 
 @dataclass
@@ -51,33 +59,126 @@ class BuildConfig:
         Largest region count tried.
     warp : tuple of float
         Beier–Neely ``(a, b, p)``.
-    interpolation : str
+    interpolation : {"bicubic", "lanczos", "bilinear"}
         Resampling kernel for alignment.
     margin : float
         Canvas margin around the face, relative to the face's size.
+
+    Examples
+    --------
+    >>> BuildConfig(grid=32).validate()
+    >>> try:
+    ...     BuildConfig(levels=0).validate()
+    ... except InputError as exc:
+    ...     print(exc)
+    --levels must be an integer in 1..6 (pyramid levels below H0), got 0
     """
+
+    #: Bounds of the integer options, ``(low, high)`` inclusive (see :meth:`validate`).
+    GRID_RANGE = (4, 128)
+    LEVELS_RANGE = (1, 6)
+    MAX_REGIONS_RANGE = (2, 64)
+    #: Upper bounds of the Beier–Neely ``(a, b, p)`` (each must also be > 0).
+    WARP_MAX = (100.0, 8.0, 4.0)
 
     grid: int = 64
     levels: int = 3
-    reference: str = "mean"
-    tone: str = "match"
-    correlation: str = "stacked"
+    reference: Reference = "mean"
+    tone: Tone = "match"
+    correlation: Correlation = "stacked"
     k1: float = 0.0005
     k2: float = 0.5
     max_regions: int = 24
     warp: tuple[float, float, float] = (2.0, 2.0, 0.5)
-    interpolation: str = "bicubic"
+    interpolation: Interpolation = "bicubic"
     margin: float = 0.12
 
     def validate(self) -> None:
-        if self.tone not in TONE_METHODS:
-            raise InputError(f"tone must be one of {', '.join(TONE_METHODS)}, got {self.tone!r}")
-        if self.grid < 4:
-            raise InputError(f"grid must be at least 4 tiles per side, got {self.grid}")
-        if self.max_regions < 2:
-            raise InputError(f"max regions must be at least 2, got {self.max_regions}")
-        if self.k1 < 0 or self.k2 < 0:
-            raise InputError("k1 and k2 must not be negative")
+        """Refuse every field outside its sane bounds, before any work is done.
+
+        * ``grid`` (``--grid``), an integer in 4..128: fewer than 4 tiles per
+          side is no region map; the normalized cut's affinity has ``grid**4``
+          entries, so memory grows as ``grid**4`` (``--grid 200`` needs 6 GB).
+        * ``levels`` (``--levels``), an integer in 1..6: the pyramid needs one
+          level, and every level halves the canvas (a 6-level pyramid needs a
+          128-pixel canvas already; more levels add nothing but a tiny band).
+        * ``reference``, ``tone``, ``correlation`` (the flags of the same
+          names) and ``interpolation``: one of their :class:`~typing.Literal`
+          values (:data:`Reference`, :data:`Tone`, :data:`Correlation`,
+          :data:`Interpolation`).
+        * ``k1``, ``k2`` (``--k1``, ``--k2``), finite and >= 0: eq 5 is a sum
+          of costs; a negative or NaN weight makes it choose nonsense silently.
+        * ``max_regions`` (``--max-regions``), an integer in 2..64: one region
+          is no segmentation, and every count tried is a normalized cut
+          (time grows quickly: 100 took 242 s, 1000 ran past 400 s).
+        * ``warp``, three finite numbers ``(a, b, p)`` with ``0 < a <= 100``,
+          ``0 < b <= 8``, ``0 < p <= 4``: the Beier–Neely weights
+          ``(length**p / (a + dist))**b`` stay within floating point there
+          (the paper uses a small ``a``, ``b`` in 0.5..2, ``p`` in 0..1).
+        * ``margin``, finite in [0, 1]: a fraction of the face's size.
+
+        NaN is refused everywhere (it compares false with every bound).
+
+        Raises
+        ------
+        InputError
+            Naming the command-line flag where one exists, with the value given.
+        """
+        self._check_int("grid", "--grid", self.GRID_RANGE, "tiles per side; memory grows as grid^4")
+        self._check_int("levels", "--levels", self.LEVELS_RANGE, "pyramid levels below H0")
+        self._check_int(
+            "max_regions", "--max-regions", self.MAX_REGIONS_RANGE, "each count is a graph cut"
+        )
+        for name, flag, options in (
+            ("reference", "--reference", Reference),
+            ("tone", "--tone", Tone),
+            ("correlation", "--correlation", Correlation),
+            ("interpolation", "interpolation", Interpolation),
+        ):
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in get_args(options):
+                raise InputError(
+                    f"{flag} must be one of {', '.join(get_args(options))}, got {value!r}"
+                )
+        for name, flag in (("k1", "--k1"), ("k2", "--k2")):
+            value = getattr(self, name)
+            if not self._finite(value) or not value >= 0:
+                raise InputError(
+                    f"{flag} must be a finite number >= 0 (eq 5 weight), got {value!r}"
+                )
+        warp = self.warp
+        if (
+            not isinstance(warp, (tuple, list))
+            or len(warp) != 3
+            or not all(
+                self._finite(v) and 0 < v <= hi for v, hi in zip(warp, self.WARP_MAX, strict=True)
+            )
+        ):
+            raise InputError(
+                "warp must be three finite numbers (a, b, p) with 0 < a <= 100, 0 < b <= 8, "
+                f"0 < p <= 4, got {warp!r}"
+            )
+        if not self._finite(self.margin) or not 0 <= self.margin <= 1:
+            raise InputError(
+                f"margin must be a finite number in [0, 1] (of the face's size), "
+                f"got {self.margin!r}"
+            )
+
+    def _check_int(self, name: str, flag: str, bounds: tuple[int, int], why: str) -> None:
+        value = getattr(self, name)
+        lo, hi = bounds
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+        if not ok or not lo <= value <= hi:
+            raise InputError(f"{flag} must be an integer in {lo}..{hi} ({why}), got {value!r}")
+
+    @staticmethod
+    def _finite(value: object) -> bool:
+        """A finite real number (not a bool, not NaN, not infinite)."""
+        return (
+            isinstance(value, numbers.Real)
+            and not isinstance(value, bool)
+            and math.isfinite(float(value))
+        )
 
 
 @dataclass
