@@ -561,19 +561,18 @@ def _shape_text(shape: tuple) -> str:
 
 
 def _canonical(name: str, entry: str, a: np.ndarray) -> np.ndarray:
-    """Native byte order and the dtype synthesis expects (float32/64 kept as stored)."""
+    """The dtype the builder makes and synthesis expects, in native byte order.
+
+    Compiled code takes exact dtypes (float64 control points, float32 images):
+    a float16 or big-endian array of the right kind is converted, not passed on.
+    """
     rule = _RULES[entry]
-    if rule.kind == "float":
-        if a.dtype in (np.float32, np.float64) and a.dtype.isnative:
-            return a
-        with np.errstate(over="ignore"):
-            return a.astype(rule.dtype)  # too large for float32 becomes inf: refused later
-    if rule.kind == "int":
+    if rule.kind == "int" and a.size:
         info = np.iinfo(np.int64)
-        if a.size and (a.max() > info.max or a.min() < info.min):
+        if a.max() > info.max or a.min() < info.min:
             raise InputError(f"{name}: {entry} holds integers beyond 64 bits")
-        return a.astype(np.int64)
-    return a.astype(rule.dtype, copy=False)
+    with np.errstate(over="ignore"):  # too large for float32 becomes inf: refused later
+        return a.astype(rule.dtype, copy=False)
 
 
 # ---------------------------------------------------------------------- values
