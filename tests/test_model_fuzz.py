@@ -135,6 +135,11 @@ _META_VALUES = (
 
 
 def _shape_change(rng, a: np.ndarray) -> np.ndarray:
+    out = _reshaped(rng, a)
+    return out if out.shape != a.shape else a[None]
+
+
+def _reshaped(rng, a: np.ndarray) -> np.ndarray:
     choice = rng.integers(6) if a.ndim else 4
     axis = int(rng.integers(a.ndim)) if a.ndim else 0
     if choice == 0 and a.shape[axis] > 1:  # cut
@@ -177,7 +182,8 @@ def _array_mutation(rng, entries: dict, kind: str) -> str:
     elif kind == "delete":
         del entries[name]
     elif kind == "swap":
-        other = names[int(rng.integers(len(names)))]
+        others = [k for k in names if k != name]
+        other = others[int(rng.integers(len(others)))]
         entries[name], entries[other] = entries[other], entries[name]
         name = f"{name}<->{other}"
     elif kind == "values":  # plausible-looking edits, many of which must still load

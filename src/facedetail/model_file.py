@@ -23,6 +23,7 @@ never unpickled.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import lzma
 import math
@@ -30,6 +31,7 @@ import os
 import struct
 import zipfile
 import zlib
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Literal
@@ -224,23 +226,17 @@ def load_model(path: str | os.PathLike) -> ActorModel:
         raise InputError(f"{name}: no such model file")
     if path.stat().st_size == 0:
         raise InputError(f"{name}: not a facedetail model (the file is empty, 0 bytes)")
-    try:
-        with zipfile.ZipFile(path) as zf:
-            members = _members(name, zf)
-            meta = _read_meta(name, zf, members.pop("meta"))
-            parsed = _check_meta(name, meta)
-            _check_entries(name, members)
-            dims = _dims(name, parsed)
-            headers = {k: _read_header(name, zf, members[k]) for k in _RULES}
-            _check_headers(name, headers, dims)
-            arrays = {k: _read_data(name, zf, members[k], *headers[k]) for k in _RULES}
-    except InputError:
-        raise
-    except MemoryError:
-        raise InputError(f"{name}: the model does not fit in memory") from None
-    except _READ_ERRORS as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"{name}: not a readable facedetail model ({reason})") from None
+    with _reading(name):
+        zf = zipfile.ZipFile(path)
+    with zf:
+        members = _members(name, zf)
+        meta = _read_meta(name, zf, members.pop("meta"))
+        parsed = _check_meta(name, meta)
+        _check_entries(name, members)
+        dims = _dims(name, parsed)
+        headers = {k: _read_header(name, zf, members[k]) for k in _RULES}
+        _check_headers(name, headers, dims)
+        arrays = {k: _read_data(name, zf, members[k], *headers[k]) for k in _RULES}
     arrays = {k: _canonical(name, k, a) for k, a in arrays.items()}
     _check_values(name, arrays, parsed)
     return ActorModel(
@@ -257,6 +253,23 @@ def load_model(path: str | os.PathLike) -> ActorModel:
 
 
 # ----------------------------------------------------------------- the archive
+@contextlib.contextmanager
+def _reading(name: str) -> Iterator[None]:
+    """Turn what a damaged archive raises while it is read into one clear InputError.
+
+    Only the reading itself is wrapped: an error in the checks is a bug, not a bad file.
+    """
+    try:
+        yield
+    except InputError:
+        raise
+    except MemoryError:
+        raise InputError(f"{name}: the model does not fit in memory") from None
+    except _READ_ERRORS as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"{name}: not a readable facedetail model ({reason})") from None
+
+
 def _members(name: str, zf: zipfile.ZipFile) -> dict[str, zipfile.ZipInfo]:
     """The archive's ``*.npy`` members by entry name; refuses duplicates, encryption, bombs."""
     members: dict[str, zipfile.ZipInfo] = {}
@@ -284,7 +297,7 @@ def _read_header(
     name: str, zf: zipfile.ZipFile, info: zipfile.ZipInfo
 ) -> tuple[tuple[int, ...], bool, np.dtype, int]:
     """``(shape, fortran_order, dtype, header_bytes)`` of one ``.npy`` member, data unread."""
-    with zf.open(info) as fh:
+    with _reading(name), zf.open(info) as fh:
         version = np.lib.format.read_magic(fh)
         if version == (1, 0):
             shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
@@ -313,8 +326,8 @@ def _read_data(
             f"{name}: {entry} holds {info.file_size - offset} data bytes, its header "
             f"declares {count * dtype.itemsize} ({shape} of {dtype})"
         )
-    flat = np.empty(count, dtype=dtype)
-    with zf.open(info) as fh:
+    with _reading(name), zf.open(info) as fh:
+        flat = np.empty(count, dtype=dtype)
         fh.read(offset)
         got = fh.readinto(flat.view(np.uint8)) if flat.nbytes else 0
         if got != flat.nbytes or fh.read(1):  # reading to the end also checks the CRC
@@ -533,7 +546,7 @@ def _check_headers(name: str, headers: dict, dims: dict[str, int]) -> None:
         for sym, size in zip(rule.shape, shape, strict=False):
             if isinstance(sym, str) and sym not in dims and 1 <= size <= _FREE_MAX[sym](dims):
                 dims[sym] = size
-        expected = tuple(dims.get(s, "?") if isinstance(s, str) else s for s in rule.shape)
+        expected = tuple(_expected_size(s, dims) for s in rule.shape)
         if shape != expected:
             why = sorted(
                 {
@@ -541,7 +554,9 @@ def _check_headers(name: str, headers: dict, dims: dict[str, int]) -> None:
                     for s, got, want in zip(rule.shape, shape, expected, strict=False)
                     if isinstance(s, str) and got != want
                 }
-            ) or ["number of axes"]
+            )
+            if len(shape) != len(expected) or not why:
+                why = ["number of axes"]
             raise InputError(
                 f"{name}: {entry} has shape {shape}, expected {_shape_text(expected)} "
                 f"({', '.join(why)})"
@@ -554,10 +569,17 @@ def _check_headers(name: str, headers: dict, dims: dict[str, int]) -> None:
             )
 
 
+def _expected_size(sym: str | int, dims: dict[str, int]) -> int | str:
+    """A symbol's size, or the range of a free one still unbound (``"1..225"``)."""
+    if not isinstance(sym, str):
+        return sym
+    return dims[sym] if sym in dims else f"1..{_FREE_MAX[sym](dims)}"
+
+
 def _shape_text(shape: tuple) -> str:
-    if any(s == "?" for s in shape):
-        return "(" + ", ".join(str(s) for s in shape) + ")"
-    return str(tuple(shape))
+    """``(8, 75, 2)``, or ``(1..225, 2)`` where a free size is out of its range."""
+    text = ", ".join(str(s) for s in shape)
+    return f"({text},)" if len(shape) == 1 else f"({text})"
 
 
 def _canonical(name: str, entry: str, a: np.ndarray) -> np.ndarray:
