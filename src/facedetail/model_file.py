@@ -398,9 +398,11 @@ def _check_meta(name: str, meta: dict) -> _Meta:
             f"{name}: model format version {version}, this facedetail "
             f"({__version__}) reads version {FORMAT_VERSION}; rebuild the model"
         )
+    missing = [k for k in _META_TYPES if k not in meta]
+    if missing:
+        plural = "s" if len(missing) > 1 else ""
+        raise InputError(f"{name}: meta has no {', '.join(map(repr, missing))} field{plural}")
     for key, kind in _META_TYPES.items():
-        if key not in meta:
-            raise InputError(f"{name}: meta has no {key!r} field")
         value = meta[key]
         if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
             raise InputError(
@@ -601,10 +603,16 @@ def _canonical(name: str, entry: str, a: np.ndarray) -> np.ndarray:
 def _check_values(name: str, a: dict[str, np.ndarray], meta: _Meta) -> None:
     """Finiteness and ranges of the data, and what the arrays say about each other."""
     for entry, rule in _RULES.items():
-        values = a[entry][a["tile_face"]] if entry == "within" else a[entry]
-        if rule.kind == "float" and not np.isfinite(values).all():
-            where = "on a face tile " if entry == "within" else ""
-            raise InputError(f"{name}: {entry} holds NaN or infinite values {where}".rstrip())
+        if rule.kind != "float":
+            continue
+        finite = np.isfinite(a[entry])
+        if entry == "within":  # a correlation, NaN off the face by design
+            finite |= ~a["tile_face"]
+        if not finite.all():
+            first = tuple(int(i) for i in np.argwhere(~finite)[0])
+            raise InputError(
+                f"{name}: {entry} holds NaN or infinite values (the first at index {first})"
+            )
     reach = COORDINATE_RANGE * max(meta.frame_size)
     for entry in ("points", "canvas_points", "reference"):
         if np.abs(a[entry]).max() > reach:
