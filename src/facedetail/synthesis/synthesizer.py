@@ -1,0 +1,854 @@
+"""The synthesis operator of one actor model, with settings frozen at construction.
+
+Everything that does not depend on the target (the prototypes' pyramids,
+the region masks at every band resolution, the point sets of eq 12, the
+alphas of the paste) is computed once by :class:`Synthesizer`; a frame then
+costs eq 12, the high-band selection, one gather per band resolution, one
+collapse and one warp.  The settings (:class:`SynthesisSettings`) cannot
+change afterwards: :meth:`Synthesizer.replace` makes a new operator that
+shares the heavy arrays.  One operator can serve several threads (the cache
+of pre-collapsed ``enhance`` regions is locked; everything else is read only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import warnings
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from numbers import Integral, Real
+from typing import Literal, get_args
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from .._beier_neely import field_map
+from ..actor import ActorModel
+from ..alignment import _YCC_TO_RGB, apply_affine, border_lines, warp_lines, ycc_to_rgb
+from ..errors import ClampWarning, InputError
+from ..regions import tile_edges
+from ..statistics import tile_sigma
+from . import _kernels
+from ._masks import _band_grid, _BandGrid, region_tile_masks
+from .modes import Mode, spec
+from .weights import frame_weights
+
+__all__ = [
+    "SPAN_TOLERANCE",
+    "Interpolation",
+    "Selection",
+    "SpanCheck",
+    "StatsGroup",
+    "SynthesisSettings",
+    "Synthesizer",
+]
+
+Interpolation = Literal["bicubic", "lanczos", "bilinear"]
+StatsGroup = Literal["tile", "level", "band"]
+_CV2_INTERPOLATION = {
+    "bicubic": cv2.INTER_CUBIC,
+    "lanczos": cv2.INTER_LANCZOS4,
+    "bilinear": cv2.INTER_LINEAR,
+}
+
+MAX_WARP_STEP = 16
+"""Largest ``warp_step`` (px): past it the interpolated warp field spans whole features
+(an eye is 20-30 px wide on a canvas of a few hundred), so it would no longer follow
+the target points."""
+
+SPAN_TOLERANCE = 0.05
+"""A region's blend may miss its target points by this fraction of the face's size (the
+targets' RMS distance from their centroid) before the target counts as outside the
+prototypes' span: 5% is a few pixels on a face, more than tracking noise, less than the
+smallest expression the prototypes tell apart."""
+
+INFORMATIVE_SPREAD_PX = 0.05
+"""A control point that moves less than this (px, std over the prototypes) tells the
+prototypes apart no better than noise: eq 12 does not use it."""
+
+_MIN_POINTS_FLOOR = 4  # a region's fewest points for eq 12, however few the prototypes
+_FACE_FEATHER = 0.012  # blur of the face mask's edge, as a fraction of the canvas's larger side
+_PASTE_RAMP = 0.02  # width of the pasted box's fade-in, as a fraction of its smaller side
+_SIGMA_FLOOR = 1e-9  # a tile's blended σ below this is taken as this (no division by 0)
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise InputError(message)
+
+
+def _finite(value: object) -> bool:
+    return isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _integer(value: object) -> bool:
+    return isinstance(value, Integral) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class SynthesisSettings:
+    """How a :class:`Synthesizer` synthesizes (fixed for its lifetime).
+
+    Attributes
+    ----------
+    feather : float
+        Width, in tiles, of the tent that feathers region masks (>= 0).
+    auto_threshold : float
+        ``auto`` mode uses ``enhance`` in a region whose largest weight is at
+        least this, ``stats`` elsewhere (in [0, 1]).
+    min_points : int, optional
+        A region with fewer moving control points (inside it or on its
+        boundary) borrows the nearest ones up to this count.  By default
+        ``ceil((n - 1) / 2)`` for n prototypes (at least 4): eq 12 then has at
+        least as many equations (two per point) as free weights, so a
+        region's weights are determined by its points rather than left to
+        the solver among many that fit equally well.
+    warp_step : int
+        The target warp's field is evaluated every ``warp_step`` pixels and
+        interpolated (1 = exact; the default 3 keeps it within about 0.6 px on
+        the face and costs a seventh of the exact field).  At most
+        :data:`MAX_WARP_STEP`: coarser, the interpolated field spans whole
+        features and no longer follows the target points.
+    interpolation : {"bicubic", "lanczos", "bilinear"}
+        Kernel of the final resampling.
+    stats_group : {"tile", "level", "band"}
+        Which bands of a tile ``stats`` chooses together, matching the sum of
+        their |Σ - σ| (eq 10-11): all high bands (default), the four
+        orientations of a pyramid level, or each band alone (the thesis read
+        literally).  Bands of one tile taken from different prototypes are
+        not the bands of any one image; the overcomplete pyramid then cancels
+        their disagreement on collapse, which loses detail much as blending
+        does.
+    cache_mb : float
+        Memory for pre-collapsed ``enhance`` regions (exact full-canvas images
+        of one prototype's high bands under one region's masks), > 0.
+    max_gain : float
+        Largest amplification ``matched`` applies to a tile's blended band (>= 1).
+
+    Example
+    -------
+    >>> SynthesisSettings(warp_step=1).validate().warp_step
+    1
+    """
+
+    feather: float = 1.5
+    auto_threshold: float = 0.6
+    min_points: int | None = None
+    warp_step: int = 3
+    interpolation: Interpolation = "bicubic"
+    stats_group: StatsGroup = "tile"
+    cache_mb: float = 128.0
+    max_gain: float = 4.0
+
+    def validate(self) -> SynthesisSettings:
+        """Raise :class:`~facedetail.errors.InputError` naming the first bad field.
+
+        Returns
+        -------
+        SynthesisSettings
+            ``self``, for chaining.
+        """
+        f, t = self.feather, self.auto_threshold
+        _check(_finite(f) and f >= 0, f"feather must be a finite number >= 0, got {f!r}")
+        _check(_finite(t) and 0 <= t <= 1, f"auto_threshold must be in [0, 1], got {t!r}")
+        p = self.min_points
+        _check(
+            p is None or (_integer(p) and p >= 1),
+            f"min_points must be an integer of at least 1 (or None), got {p!r}",
+        )
+        s = self.warp_step
+        _check(
+            _integer(s) and 1 <= s <= MAX_WARP_STEP,
+            f"warp_step must be an integer from 1 to {MAX_WARP_STEP}, got {s!r}",
+        )
+        for name, options in (("interpolation", Interpolation), ("stats_group", StatsGroup)):
+            value = getattr(self, name)
+            _check(
+                value in get_args(options),
+                f"{name} must be one of {', '.join(get_args(options))}, got {value!r}",
+            )
+        c, g = self.cache_mb, self.max_gain
+        _check(_finite(c) and c > 0, f"cache_mb must be a finite number > 0, got {c!r}")
+        _check(_finite(g) and g >= 1, f"max_gain must be a finite number >= 1, got {g!r}")
+        return self
+
+
+@dataclass
+class Selection:
+    """Per-region choice of the high bands.
+
+    Attributes
+    ----------
+    weights : ndarray, shape (R, n)
+        Blending weights of every region.
+    modes : list of str
+        Per region: ``"blend"``, ``"enhance"``, ``"stats"`` or ``"matched"``
+        (:data:`~facedetail.synthesis.modes.RegionKind`).
+    group_of_band : ndarray of int, shape (F,)
+        The group of every high band: bands of one group share their choice.
+    first, second : ndarray of int, shape (Q, R, G, G)
+        The prototype that the bands of group q take in region R and tile k,
+        and the one they fade into (animation's cross-fades).
+    fade : ndarray, shape (Q, R, G, G)
+        Weight of ``second`` (0 = only ``first``).
+    residual : ndarray, shape (R,)
+        RMS miss (px) of the weights' blend of the control points.
+    """
+
+    weights: np.ndarray
+    modes: list[str]
+    group_of_band: np.ndarray
+    first: np.ndarray
+    second: np.ndarray
+    fade: np.ndarray
+    residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+@dataclass(frozen=True)
+class SpanCheck:
+    """How far the blends miss their targets, and where that means clamped weights.
+
+    Attributes
+    ----------
+    miss : ndarray, shape (R,) or (T, R)
+        RMS miss (px) of every region's blend (per frame for a clip).
+    scale : ndarray, shape () or (T,)
+        The face's size (px): RMS distance of the target points from their centroid.
+    clamped : ndarray of bool, shape like ``miss``
+        Misses above :data:`SPAN_TOLERANCE` of the face's size.
+    """
+
+    miss: np.ndarray
+    scale: np.ndarray
+    clamped: np.ndarray
+
+    @property
+    def regions(self) -> list[int]:
+        """The regions clamped (in any frame)."""
+        return np.flatnonzero(self.clamped.reshape(-1, self.clamped.shape[-1]).any(0)).tolist()
+
+    def message(self) -> str:
+        """One line for a :class:`~facedetail.errors.ClampWarning` ("" if nothing was clamped)."""
+        if not self.clamped.any():
+            return ""
+        ratio = self.miss / np.maximum(self.scale, _SIGMA_FLOOR)[..., None]
+        worst = np.unravel_index(int(np.argmax(np.where(self.clamped, ratio, -1))), ratio.shape)
+        frames = ""
+        if self.clamped.ndim == 2:
+            hit = int(self.clamped.any(axis=1).sum())
+            frames = f"{hit} of {len(self.clamped)} frames: "
+        return (
+            f"{frames}target points lie outside what the prototypes span: the weights were "
+            f"clamped to the simplex in regions {', '.join(map(str, self.regions))} (the blend "
+            f"misses them by up to {float(self.miss[worst]):.1f} px RMS, "
+            f"{100 * float(ratio[worst]):.0f}% of the face size)"
+        )
+
+
+def check_span(miss: np.ndarray, target: np.ndarray) -> SpanCheck:
+    """Which regions' blends miss the target points by more than :data:`SPAN_TOLERANCE`.
+
+    Parameters
+    ----------
+    miss : ndarray, shape (R,) or (T, R)
+        RMS misses (px) of eq 12's blends (:meth:`Synthesizer.weights`).
+    target : ndarray, shape (P, 2) or (T, P, 2)
+        The target points (canvas coordinates).
+
+    Returns
+    -------
+    SpanCheck
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> square = np.array([[0.0, 0.0], [0.0, 10.0], [10.0, 0.0], [10.0, 10.0]])
+    >>> check_span(np.array([0.1, 2.0]), square).regions
+    [1]
+    """
+    centred = target - target.mean(axis=-2, keepdims=True)
+    scale = np.sqrt((centred**2).sum(-1).mean(-1))
+    return SpanCheck(miss, scale, miss > SPAN_TOLERANCE * scale[..., None])
+
+
+class _EnhanceCache:
+    """Least-recently-used images of (region, prototype), shared by threads under a lock."""
+
+    def __init__(self, limit_mb: float) -> None:
+        self.limit_bytes = limit_mb * 1e6
+        self._lock = threading.Lock()
+        self._items: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+
+    def get(self, key: tuple[int, int], make: Callable[[], np.ndarray]) -> np.ndarray:
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+        img = make()  # outside the lock: two threads may make one key, with equal results
+        with self._lock:
+            self._items[key] = img
+            self._items.move_to_end(key)
+            while len(self._items) * img.nbytes > self.limit_bytes and len(self._items) > 1:
+                self._items.popitem(last=False)
+        return img
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+class _ModelArrays:
+    """Everything weight- and settings-independent about one model (computed once)."""
+
+    def __init__(self, model: ActorModel) -> None:
+        self.pyramid = model.pyramid()
+        canvas = model.canvas_shape
+        n = model.n_prototypes
+        bands = [self.pyramid.decompose(model.images[i, ..., 0]) for i in range(n)]
+        stacks = [
+            np.ascontiguousarray(np.stack([b[f] for b in bands]), dtype=np.float32)
+            for f in range(self.pyramid.n_bands)
+        ]
+        half = (canvas[1] + 1) // 2, (canvas[0] + 1) // 2
+        self.chroma = np.stack(
+            [
+                np.stack(
+                    [
+                        cv2.resize(model.images[i, ..., c], half, interpolation=cv2.INTER_AREA)
+                        for i in range(n)
+                    ]
+                )
+                for c in (1, 2)
+            ]
+        ).astype(np.float32)
+        # High bands grouped by resolution, for one gather pass per resolution.
+        by_shape: dict[tuple[int, int], list[int]] = {}
+        for f, shape in enumerate(self.pyramid.band_shapes[:-1]):
+            by_shape.setdefault(shape, []).append(f)
+        self.bands_by_shape = {k: np.array(v) for k, v in by_shape.items()}
+        self.stacks_by_shape = {
+            k: np.ascontiguousarray(np.stack([stacks[f] for f in v]))
+            for k, v in self.bands_by_shape.items()
+        }
+        for shape, members in self.bands_by_shape.items():  # views: no second copy
+            for k, f in enumerate(members):
+                stacks[f] = self.stacks_by_shape[shape][k]
+        self.stacks = stacks
+        self.n_high = self.pyramid.n_bands - 1
+        self.sigma = np.ascontiguousarray(  # (tiles, prototypes, bands): one tile contiguous
+            model.sigma.reshape(n, self.n_high, -1).transpose(2, 0, 1), dtype=np.float64
+        )
+        self._alphas(model)
+        self.neutral_rgb = np.ascontiguousarray(np.clip(ycc_to_rgb(model.images[0]), 0, 1))
+        self.border = border_lines(canvas)
+        self.reference_lines = warp_lines(model.segments, model.reference, self.border)
+
+    def _alphas(self, model: ActorModel) -> None:
+        canvas = model.canvas_shape
+        # 1 on the face mask, fading to 0 just outside it.
+        blur = max(1.0, _FACE_FEATHER * max(canvas))
+        alpha = cv2.GaussianBlur(model.face_mask.astype(np.float32), (0, 0), blur)
+        self.face_alpha = np.clip(2.0 * alpha, 0.0, 1.0).astype(np.float32)
+        # 0 at the canvas border, 1 a few pixels in: the pasted box has no seam.
+        ramp = max(2, round(_PASTE_RAMP * min(canvas)))
+        ey = np.minimum(np.arange(canvas[0]), np.arange(canvas[0])[::-1])
+        ex = np.minimum(np.arange(canvas[1]), np.arange(canvas[1])[::-1])
+        edge = np.minimum.outer(ey, ex).astype(np.float32)
+        self.paste_alpha = np.clip(edge / ramp, 0.0, 1.0)
+
+
+class _MaskArrays:
+    """The region masks of one ``feather``: tile grid, every band resolution, tile support."""
+
+    def __init__(self, model: ActorModel, arrays: _ModelArrays, feather: float) -> None:
+        self.tile_masks = region_tile_masks(model.regions, feather)
+        shapes = {*arrays.pyramid.band_shapes, arrays.chroma.shape[2:]}
+        self.grids: dict[tuple[int, int], _BandGrid] = {
+            s: _band_grid(self.tile_masks, model.canvas_shape, s, model.config.grid) for s in shapes
+        }
+        # Tiles where a region's mask reaches (bilinear interpolation reaches one tile on).
+        self.support = [
+            np.flatnonzero(ndimage.binary_dilation(t > 0).ravel()) for t in self.tile_masks
+        ]
+
+
+def _region_points(model: ActorModel, min_points: int) -> list[np.ndarray]:
+    """Control points of every region: inside it or on its boundary (eq 8, 12).
+
+    Only points that move across the prototypes (by :data:`INFORMATIVE_SPREAD_PX`
+    or more) tell prototypes apart; a region with fewer than ``min_points`` of
+    them borrows the nearest ones.
+    """
+    m = model
+    n = m.scheme.n_points
+    ref = m.reference[:n]
+    spread = m.canvas_points[:, :n].std(axis=0).max(axis=1)
+    informative = spread >= INFORMATIVE_SPREAD_PX
+    if informative.sum() < min_points:
+        informative[:] = True
+    rows, cols = tile_edges(m.canvas_shape, m.config.grid)
+    r = np.clip(np.searchsorted(rows, ref[:, 1], side="right") - 1, 0, m.config.grid - 1)
+    c = np.clip(np.searchsorted(cols, ref[:, 0], side="right") - 1, 0, m.config.grid - 1)
+    sets = []
+    for region in range(m.n_regions):
+        grown = ndimage.binary_dilation(m.regions == region)  # inside or on the boundary
+        inside = np.flatnonzero(grown[r, c] & informative)
+        if inside.size < min_points:
+            ys, xs = np.nonzero(m.regions == region)
+            centre = np.array(
+                [(cols[xs] + cols[xs + 1]).mean() / 2, (rows[ys] + rows[ys + 1]).mean() / 2]
+            )
+            dist = np.linalg.norm(ref - centre, axis=1)
+            dist[~informative] = np.inf
+            nearest = np.argsort(dist)[:min_points]
+            inside = np.unique(np.concatenate([inside, nearest]))
+        sets.append(inside)
+    return sets
+
+
+def _view(holder: str, name: str, doc: str) -> property:
+    """A read-only attribute of one of the synthesizer's precomputed parts."""
+    return property(lambda self: getattr(getattr(self, holder), name), doc=doc)
+
+
+def _setting(name: str) -> property:
+    return property(lambda self: getattr(self._settings, name), doc=f"``settings.{name}``.")
+
+
+class Synthesizer:
+    """Synthesis operator for one actor model (all weight-independent work done once).
+
+    Parameters
+    ----------
+    model : ActorModel
+    settings : SynthesisSettings, optional
+        By default ``SynthesisSettings()``.
+    **changes
+        Fields of :class:`SynthesisSettings` that override ``settings``
+        (``Synthesizer(model, warp_step=1)``).
+
+    Raises
+    ------
+    InputError
+        For a bad setting (:meth:`SynthesisSettings.validate`), before any work.
+
+    Example
+    -------
+    >>> from facedetail.synthetic import synthetic_clip
+    >>> from facedetail.actor import build_actor_model
+    >>> from facedetail.landmarks import scheme_for
+    >>> frames, points, _ = synthetic_clip(8, 128)
+    >>> model = build_actor_model(list(frames[::2]), points[::2], scheme_for(68))
+    >>> synth = Synthesizer(model, warp_step=1)
+    >>> frame, selection = synth.synthesize(points[1], "enhance")
+    >>> frame.shape == model.neutral_frame.shape
+    True
+    """
+
+    __slots__ = ("_arrays", "_cache", "_masks", "_model", "_point_sets", "_settings")
+
+    def __init__(
+        self, model: ActorModel, settings: SynthesisSettings | None = None, **changes
+    ) -> None:
+        settings = dataclasses.replace(settings or SynthesisSettings(), **changes).validate()
+        self._assemble(model, settings, _ModelArrays(model), None, None)
+
+    def _assemble(
+        self,
+        model: ActorModel,
+        settings: SynthesisSettings,
+        arrays: _ModelArrays,
+        masks: _MaskArrays | None,
+        cache: _EnhanceCache | None,
+    ) -> None:
+        self._model = model
+        self._settings = settings
+        self._arrays = arrays
+        self._masks = masks or _MaskArrays(model, arrays, settings.feather)
+        self._cache = cache or _EnhanceCache(settings.cache_mb)
+        self._point_sets = _region_points(model, self.min_points)
+
+    def replace(self, **changes) -> Synthesizer:
+        """A synthesizer with some settings changed, sharing this one's precomputed arrays.
+
+        The region masks (and the cache of pre-collapsed regions) are shared
+        too unless ``feather`` (or ``cache_mb``) changes, so changing
+        ``auto_threshold``, ``warp_step`` or the like costs next to nothing.
+
+        Example
+        -------
+        >>> strict = synth.replace(auto_threshold=0.8)  # doctest: +SKIP
+        """
+        settings = dataclasses.replace(self._settings, **changes).validate()
+        same_masks = settings.feather == self._settings.feather
+        same_cache = same_masks and settings.cache_mb == self._settings.cache_mb
+        new = object.__new__(Synthesizer)
+        new._assemble(
+            self._model,
+            settings,
+            self._arrays,
+            self._masks if same_masks else None,
+            self._cache if same_cache else None,
+        )
+        return new
+
+    model = property(lambda self: self._model, doc="The actor model.")
+    settings = property(lambda self: self._settings, doc="The :class:`SynthesisSettings`.")
+    feather = _setting("feather")
+    auto_threshold = _setting("auto_threshold")
+    warp_step = _setting("warp_step")
+    interpolation = _setting("interpolation")
+    stats_group = _setting("stats_group")
+    cache_mb = _setting("cache_mb")
+    max_gain = _setting("max_gain")
+    pyramid = _view("_arrays", "pyramid", "The canvas's steerable pyramid.")
+    stacks = _view("_arrays", "stacks", "Per band, the prototypes' band (n, h, w), float32.")
+    stacks_by_shape = _view("_arrays", "stacks_by_shape", "High-band stacks per resolution.")
+    bands_by_shape = _view("_arrays", "bands_by_shape", "High bands of every resolution.")
+    chroma = _view("_arrays", "chroma", "Cr, Cb of the prototypes at half resolution.")
+    n_high = _view("_arrays", "n_high", "The number of high bands.")
+    face_alpha = _view("_arrays", "face_alpha", "Where the face covers the neutral (canvas).")
+    paste_alpha = _view("_arrays", "paste_alpha", "Where the canvas covers the frame.")
+    neutral_rgb = _view("_arrays", "neutral_rgb", "The aligned neutral prototype, RGB.")
+    border = _view("_arrays", "border", "Segments pinning the canvas border.")
+    tile_masks = _view("_masks", "tile_masks", "Feathered region masks (R, G, G).")
+    grids = _view("_masks", "grids", "Region masks at every band resolution.")
+    support = _view("_masks", "support", "Per region, the tiles its mask reaches.")
+    point_sets = property(lambda self: self._point_sets, doc="Eq 12's points of every region.")
+
+    @property
+    def min_points(self) -> int:
+        """Eq 12's fewest points per region (``settings.min_points`` or its default)."""
+        if self._settings.min_points is not None:
+            return self._settings.min_points
+        return max(_MIN_POINTS_FLOOR, -(-(self._model.n_prototypes - 1) // 2))
+
+    @property
+    def n_regions(self) -> int:
+        return self._model.n_regions
+
+    @property
+    def group_of_band(self) -> np.ndarray:
+        """The ``stats`` choice group of every high band (``settings.stats_group``)."""
+        bands = np.arange(self.n_high)
+        groups = {"band": bands, "level": bands // 4, "tile": np.zeros_like(bands)}
+        return groups[self._settings.stats_group].astype(np.int64)
+
+    # ----------------------------------------------------------------- geometry
+    def canvas_points(self, points: np.ndarray) -> np.ndarray:
+        """Frame control points to extended canvas points in the neutral's head position.
+
+        Parameters
+        ----------
+        points : ndarray, shape (n_points, 2)
+
+        Returns
+        -------
+        ndarray, shape (n_extended, 2)
+
+        Raises
+        ------
+        InputError
+            For the wrong number of points, or a point that is not a number.
+        """
+        m = self._model
+        points = np.asarray(points, dtype=np.float64)
+        if points.shape != (m.scheme.n_points, 2):
+            raise InputError(
+                f"target has {points.shape[0] if points.ndim == 2 else '?'} "
+                f"control points, the model {m.scheme.n_points}"
+            )
+        if not np.isfinite(points).all():
+            bad = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
+            raise InputError(f"target control point {bad} is not a number")
+        ext = m.scheme.extend(points)
+        return apply_affine(m.pose_similarity(points), ext) - np.array(m.box[:2], dtype=np.float64)
+
+    # ------------------------------------------------------------------ weights
+    def weight_sets(self, whole_face: bool) -> list[np.ndarray]:
+        """The point sets eq 12 is solved on: one per region, or all control points."""
+        return [np.arange(self._model.scheme.n_points)] if whole_face else self._point_sets
+
+    def weights(
+        self, target: np.ndarray, whole_face: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Eq 12 per region.
+
+        Parameters
+        ----------
+        target : ndarray, shape (n_extended, 2)
+            Target points in canvas coordinates (:meth:`canvas_points`).
+        whole_face : bool
+            One weight vector from all control points, for every region.
+
+        Returns
+        -------
+        weights : ndarray, shape (R, n)
+        residual : ndarray, shape (R,)
+            RMS distance (px) between the target points and their blend.
+        """
+        w, miss = frame_weights(self._model.canvas_points, self.weight_sets(whole_face), target)
+        if whole_face:
+            return np.repeat(w, self.n_regions, 0), np.repeat(miss, self.n_regions)
+        return w, miss
+
+    @staticmethod
+    def check_span(residual: np.ndarray, target: np.ndarray) -> SpanCheck:
+        """Which regions miss the target by more than :data:`SPAN_TOLERANCE` (see
+        :func:`check_span`): the caller decides whether and how to warn."""
+        return check_span(residual, target)
+
+    # ------------------------------------------------------------------- modes
+    @staticmethod
+    def whole_face(mode: Mode) -> bool:
+        """Whether a mode uses one weight vector for the whole face (``blend``, ``nearest``)."""
+        return spec(mode).whole_face
+
+    @staticmethod
+    def mode_weights(weights: np.ndarray, mode: Mode) -> np.ndarray:
+        """The weights a mode uses from the solved ones (``nearest``: one-hot)."""
+        return spec(mode).weights(weights)
+
+    @staticmethod
+    def selection_mode(mode: Mode) -> Mode:
+        """The mode itself: :meth:`select` reads every mode's high-band rule from the table."""
+        return spec(mode).name
+
+    # ---------------------------------------------------------------- selection
+    def select(self, weights: np.ndarray, mode: Mode) -> Selection:
+        """Choose, per region, band and tile, the prototype of the high bands.
+
+        Parameters
+        ----------
+        weights : ndarray, shape (R, n)
+        mode : str
+            One of :data:`~facedetail.synthesis.MODES`; its high-band rule is
+            read from :data:`~facedetail.synthesis.modes.MODE_TABLE`.
+
+        Returns
+        -------
+        Selection
+        """
+        modes = spec(mode).regions(weights, self._settings.auto_threshold)
+        n_r, g = self.n_regions, self._model.config.grid
+        top = weights.argmax(axis=1)
+        groups = self.group_of_band
+        n_groups = int(groups.max()) + 1
+        first = np.empty((n_groups, n_r, g * g), dtype=np.int32)
+        first[:] = top[None, :, None]
+        stats = [r for r in range(n_r) if modes[r] == "stats"]
+        if stats:
+            support = self._masks.support
+            regions = np.concatenate([np.full(support[r].size, r) for r in stats])
+            tiles = np.concatenate([support[r] for r in stats])
+            _kernels._stats_kernel(
+                weights.astype(np.float64),
+                self._arrays.sigma,
+                regions.astype(np.int64),
+                tiles.astype(np.int64),
+                groups,
+                first,
+            )
+        first = first.reshape(n_groups, n_r, g, g)
+        fade = np.zeros(first.shape, dtype=np.float32)
+        return Selection(weights, modes, groups, first, first.copy(), fade)
+
+    # ---------------------------------------------------------------- synthesis
+    def _enhanced(self, region: int, proto: int) -> np.ndarray:
+        """High bands of one prototype under one region's masks, collapsed.
+
+        Kept in a least-recently-used cache of at most ``cache_mb`` megabytes
+        (shared by threads, under a lock): consecutive frames of an animation
+        mostly reuse their choices.
+        """
+
+        def make() -> np.ndarray:
+            pyr, grids = self._arrays.pyramid, self._masks.grids
+            bands: list[np.ndarray | None] = [
+                self._arrays.stacks[f][proto] * grids[s].dense[region]
+                for f, s in enumerate(pyr.band_shapes[:-1])
+            ]
+            bands.append(None)
+            return pyr.collapse(bands)
+
+        return self._cache.get((region, proto), make)
+
+    def _high_bands(self, selection: Selection, skip: np.ndarray, bands: list) -> None:
+        """Fill ``bands`` with the selected high bands of every region not in ``skip``."""
+        w = selection.weights.astype(np.float64)
+        blend = np.array([m in ("blend", "matched") for m in selection.modes])
+        for shape, members in self._arrays.bands_by_shape.items():
+            grid = self._masks.grids[shape]
+            out = np.empty((len(members), *shape), np.float32)
+            _kernels._gather_bands_kernel(
+                self._arrays.stacks_by_shape[shape],
+                selection.group_of_band[members],
+                grid.index,
+                grid.weight,
+                grid.tile_row,
+                grid.tile_col,
+                selection.first,
+                selection.second,
+                selection.fade,
+                skip | blend,
+                out,
+            )
+            if blend.any():
+                extra = np.empty(shape, np.float32)
+                for k, f in enumerate(members):
+                    _kernels._blend_kernel(
+                        self._arrays.stacks[f], grid.index, grid.weight, w, ~blend, extra
+                    )
+                    out[k] += extra
+            for k, f in enumerate(members):
+                bands[f] = out[k]
+
+    def _blend(self, stack: np.ndarray, grid: _BandGrid, weights: np.ndarray) -> np.ndarray:
+        """Every region's blend of ``stack`` (n, h, w) under its mask (eq 9)."""
+        out = np.empty(stack.shape[1:], np.float32)
+        skip = np.zeros(self.n_regions, np.bool_)
+        _kernels._blend_kernel(stack, grid.index, grid.weight, weights, skip, out)
+        return out
+
+    def canvas(self, selection: Selection, precollapse: bool = True) -> np.ndarray:
+        """The synthesized face (Y, Cr, Cb) in the reference geometry: the fast path.
+
+        Parameters
+        ----------
+        selection : Selection
+        precollapse : bool
+            Use (and fill) the cache of pre-collapsed ``enhance`` regions.
+
+        Returns
+        -------
+        ndarray, shape (H, W, 3), float32
+        """
+        pyr = self._arrays.pyramid
+        w = selection.weights.astype(np.float64)
+        enhance = np.array([m == "enhance" for m in selection.modes])
+        first = selection.first
+        uniform = (first == first[:1, :, :1, :1]).all(axis=(0, 2, 3))
+        static = enhance & uniform & (selection.fade.max(axis=(0, 2, 3)) == 0)
+        skip = static if precollapse else np.zeros_like(static)
+        bands: list[np.ndarray | None] = [None] * pyr.n_bands
+        lowest = pyr.band_shapes[-1]
+        bands[-1] = self._blend(self._arrays.stacks[-1], self._masks.grids[lowest], w)
+        if not skip.all():
+            self._high_bands(selection, skip, bands)
+        if "matched" in selection.modes:
+            bands = self.match_sigma(bands, selection)
+        y = pyr.collapse(bands)
+        for r in np.flatnonzero(skip):
+            y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
+        chroma = self._chroma(w)
+        return np.dstack([y, chroma[0], chroma[1]]).astype(np.float32)
+
+    def match_sigma(self, bands: list, selection: Selection) -> list:
+        """``matched``: scale blended high bands so every tile reaches eq 10's Σ.
+
+        Per high band f and tile k, the target is eq 10's
+        ``Σ = Σ_i w_i σ(P_i^f, k)`` (with the tile's feathered region weights);
+        the blended band is multiplied by ``Σ / σ(blend^f, k)``, clipped to
+        [1, ``max_gain``] and interpolated bilinearly between tile centres.
+        Blending keeps what the prototypes share and averages away what is
+        particular to each (their noise, small misalignments); the gain gives
+        back the detail energy that averaging took.
+        """
+        m = self._model
+        grid = m.config.grid
+        regional = np.einsum("rgk,rn->ngk", self._masks.tile_masks, selection.weights)
+        target = np.einsum("ngk,nfgk->fgk", regional, m.sigma)
+        current = tile_sigma([b for b in bands[:-1]], m.canvas_shape, grid)
+        gain = np.clip(target / np.maximum(current, _SIGMA_FLOOR), 1.0, self.max_gain)
+        gain = gain.astype(np.float32)
+        out = []
+        for f, band in enumerate(bands[:-1]):
+            g = cv2.resize(gain[f], (band.shape[1], band.shape[0]), interpolation=cv2.INTER_LINEAR)
+            out.append((band * g).astype(band.dtype))
+        return [*out, bands[-1]]
+
+    def _chroma(self, weights: np.ndarray) -> list[np.ndarray]:
+        h, w = self._model.canvas_shape
+        chroma = self._arrays.chroma
+        grid = self._masks.grids[chroma.shape[2:]]
+        halves = [self._blend(chroma[c], grid, weights) for c in range(2)]
+        return [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
+
+    def render(self, canvas: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Warp a synthesized canvas onto the target geometry and paste it into the frame.
+
+        Parameters
+        ----------
+        canvas : ndarray, shape (H, W, 3)
+            Y, Cr, Cb in the reference geometry (:meth:`canvas`).
+        target : ndarray, shape (n_extended, 2)
+            Target points, canvas coordinates.
+
+        Returns
+        -------
+        ndarray, shape (frame H, frame W, 3), uint8
+            The neutral frame with the synthesized face, RGB.
+        """
+        m, arrays = self._model, self._arrays
+        rgb = np.empty(canvas.shape, np.float32)
+        _kernels._compose_kernel(
+            np.ascontiguousarray(canvas, dtype=np.float32),
+            _YCC_TO_RGB,
+            arrays.face_alpha,
+            arrays.neutral_rgb,
+            rgb,
+        )
+        src = field_map(
+            warp_lines(m.segments, target, arrays.border),
+            arrays.reference_lines,
+            m.canvas_shape,
+            *m.config.warp,
+            step=self.warp_step,
+        )
+        warped = cv2.remap(
+            rgb,
+            src[..., 0],
+            src[..., 1],
+            _CV2_INTERPOLATION[self.interpolation],
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        frame = m.neutral_frame.copy()
+        x0, y0, bw, bh = m.box
+        _kernels._paste_kernel(warped, arrays.paste_alpha, frame[y0 : y0 + bh, x0 : x0 + bw])
+        return frame
+
+    def synthesize(self, points: np.ndarray, mode: Mode = "auto") -> tuple[np.ndarray, Selection]:
+        """Synthesize the face for frame control points.
+
+        Warns :class:`~facedetail.errors.ClampWarning`, naming the regions,
+        when the points lie outside what the prototypes span.
+
+        Parameters
+        ----------
+        points : ndarray, shape (n_points, 2)
+            Target control points, frame coordinates (any head pose).
+        mode : str
+            One of :data:`~facedetail.synthesis.MODES`.
+
+        Returns
+        -------
+        frame : ndarray, shape (frame H, frame W, 3), uint8
+        selection : Selection
+            The weights and choices used.
+
+        Example
+        -------
+        >>> frame, selection = synth.synthesize(points, "auto")  # doctest: +SKIP
+        """
+        whole_face = self.whole_face(mode)  # an unknown mode fails here, before any work
+        target = self.canvas_points(points)
+        weights, residual = self.weights(target, whole_face=whole_face)
+        span = check_span(residual, target)
+        if span.clamped.any():
+            warnings.warn(span.message(), ClampWarning, stacklevel=2)
+        sel = self.select(self.mode_weights(weights, mode), mode)
+        sel.residual = residual
+        return self.render(self.canvas(sel), target), sel

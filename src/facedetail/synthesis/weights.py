@@ -1,0 +1,272 @@
+"""Blending weights on the simplex: eq 12 for one frame, eq 13-15 for a clip.
+
+Both are the same least-squares problem on control points,
+
+    min  ||A w - b||²   s.t.  Σ_i w_i = 1,  w >= 0,
+
+``A``'s columns the prototypes' control-point vectors of a point set (a
+region's points, or all of them) and ``b`` the target's; the clip's version
+adds λ Σ_t ||y_{t+1} - y_t||² over frames (``b`` per frame, the data term
+divided by the number of coordinates ``m`` so that λ means the same for small
+and large regions: one unit of λ trades a weight jump of 1 against a mean
+squared miss of 1 px²).  They share the formulation here: centring, ridge,
+the solver loop, the projection back onto the simplex, and the loop over
+point sets.
+
+Example
+-------
+>>> import numpy as np
+>>> a = np.array([[0.0, 1.0], [0.0, 1.0]])
+>>> simplex_least_squares(a, np.array([0.25, 0.25])).round(6)
+array([0.75, 0.25])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = [
+    "RIDGE",
+    "clip_weights",
+    "frame_weights",
+    "rms_miss",
+    "simplex_least_squares",
+    "solve_temporal",
+]
+
+RIDGE = 1e-9
+"""Ridge, relative to the mean diagonal of the Gram matrix (or λ if larger): it makes the
+QP strictly convex, so that its solution is unique when prototypes are collinear on a
+point set, and is far below anything the data can resolve."""
+
+_RIDGE_FLOOR = 1e-12  # the ridge's scale when every prototype is the same (a zero Gram)
+
+# The temporal QP is always feasible and convex; an interior-point solver can still stop
+# short on badly scaled data, so a second solver and then looser tolerances are tried.
+_TEMPORAL_SOLVERS: tuple[tuple[str, dict[str, float]], ...] = (
+    ("piqp", {"eps_abs": 1e-10, "eps_rel": 1e-10}),
+    ("clarabel", {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}),
+    ("piqp", {"eps_abs": 1e-7, "eps_rel": 1e-7}),
+)
+_FRAME_SOLVERS: tuple[tuple[str, dict[str, float]], ...] = (("daqp", {}),)  # exact active set
+
+Progress = Callable[[Iterable, str], Iterable]
+
+
+def _centred(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shift every column of ``a`` and ``b`` by ``a``'s mean column.
+
+    On the simplex a common shift changes nothing; centring keeps the problem
+    well scaled (pixel differences, not positions).
+    """
+    centre = a.mean(axis=1)
+    return a - centre[:, None], b - centre
+
+
+def _ridge(gram: np.ndarray, lam: float = 0.0) -> float:
+    return RIDGE * max(np.trace(gram) / gram.shape[0], lam, _RIDGE_FLOOR)
+
+
+def _solve(p, q, solvers: Sequence[tuple[str, dict]], what: str, **constraints) -> np.ndarray:
+    """The first solution of ``min ½ xᵀPx + qᵀx`` under ``constraints`` that a solver finds."""
+    from qpsolvers import solve_qp
+
+    for solver, tolerances in solvers:
+        x = solve_qp(p, q, solver=solver, **constraints, **tolerances)
+        if x is not None:
+            return x
+    raise RuntimeError(f"the {what} QP found no solution")  # pragma: no cover - not seen
+
+
+def _onto_simplex(w: np.ndarray) -> np.ndarray:
+    """Remove the solver's round-off outside the simplex (rows sum to 1, no negative)."""
+    w = np.clip(w, 0.0, None)
+    return w / w.sum(axis=-1, keepdims=True)
+
+
+def simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``argmin ||a w - b||²`` subject to ``sum(w) = 1, w >= 0`` (eq 12).
+
+    Parameters
+    ----------
+    a : ndarray, shape (m, n)
+        Columns are the prototypes' control-point vectors.
+    b : ndarray, shape (m,)
+        The target's control-point vector.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The weights (a tiny ridge, :data:`RIDGE` of the mean diagonal, makes
+        the problem strictly convex so that the solution is unique).
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> simplex_least_squares(np.eye(3), np.array([0.2, 0.3, 0.5])).round(6)
+    array([0.2, 0.3, 0.5])
+    """
+    n = a.shape[1]
+    a, b = _centred(a, b)
+    p = a.T @ a
+    p += np.eye(n) * _ridge(p)
+    q = -a.T @ b
+    g, h, eq, one = -np.eye(n), np.zeros(n), np.ones((1, n)), np.ones(1)
+    w = _solve(p, q, _FRAME_SOLVERS, "weight", G=g, h=h, A=eq, b=one)
+    return _onto_simplex(w)
+
+
+def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
+    """The banded QP of eq 13-15 for one point set, all frames at once.
+
+    One sparse QP over the ``T x n`` weights, solved by piqp (clarabel if piqp
+    stops short); λ = 0 is every frame on its own.
+
+    Parameters
+    ----------
+    a : ndarray, shape (m, n)
+        Prototype control-point vectors (columns).
+    b : ndarray, shape (T, m)
+        Every frame's control-point vector.
+    lam : float
+        Smoothness weight λ >= 0.
+
+    Returns
+    -------
+    ndarray, shape (T, n)
+        Weights on the simplex for every frame.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> solve_temporal(np.eye(2), np.array([[1.0, 0.0], [0.0, 1.0]]), 0.0).round(4)
+    array([[1., 0.],
+           [0., 1.]])
+    """
+    if lam < 0:
+        raise ValueError(f"lambda must not be negative, got {lam}")
+    t, n = b.shape[0], a.shape[1]
+    m = a.shape[0]
+    a, b = _centred(a, b)
+    ata = a.T @ a / m
+    data = sp.kron(sp.eye(t), sp.csc_matrix(ata + _ridge(ata, lam) * np.eye(n)))
+    if t > 1 and lam > 0:
+        diff = sp.diags([-np.ones(t - 1), np.ones(t - 1)], [0, 1], shape=(t - 1, t))
+        smooth = sp.kron(diff.T @ diff, sp.eye(n)) * lam
+        p = (data + smooth).tocsc()
+    else:
+        p = data.tocsc()
+    q = -(b @ a).ravel() / m
+    eq = sp.kron(sp.eye(t), sp.csc_matrix(np.ones((1, n)))).tocsc()
+    y = _solve(p, q, _TEMPORAL_SOLVERS, "temporal weight", A=eq, b=np.ones(t), lb=np.zeros(t * n))
+    return _onto_simplex(y.reshape(t, n))
+
+
+def rms_miss(a: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """RMS distance (px) between target points ``b`` and their blend ``a w``.
+
+    ``w`` of shape (n,) with ``b`` (m,), or (T, n) with (T, m): one value per frame.
+    """
+    blend = (a @ w.T).T
+    return np.sqrt(((blend - b) ** 2).reshape(*b.shape[:-1], -1, 2).sum(-1).mean(-1))
+
+
+def _per_set(
+    protos: np.ndarray,
+    sets: Sequence[np.ndarray],
+    points: np.ndarray,
+    solve: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    progress: Progress | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``solve(a, b)`` on every point set; weights and misses stacked on axis -2 / -1.
+
+    ``points`` is one frame (P, 2) or a clip (T, P, 2); ``a`` is the set's
+    prototype matrix (m, n), ``b`` the set's target vector(s) (m,) or (T, m).
+    """
+    loop: Iterable = range(len(sets)) if progress is None else progress(range(len(sets)), "weights")
+    weights, misses = [], []
+    for s in loop:
+        idx = sets[s]
+        a = protos[:, idx].reshape(len(protos), -1).T
+        b = points[..., idx, :].reshape(*points.shape[:-2], -1)
+        w = solve(a, b)
+        weights.append(w)
+        misses.append(rms_miss(a, w, b))
+    return np.stack(weights, axis=-2), np.stack(misses, axis=-1)
+
+
+def frame_weights(
+    protos: np.ndarray, sets: Sequence[np.ndarray], target: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq 12 on every point set for one frame.
+
+    Parameters
+    ----------
+    protos : ndarray, shape (n, P, 2)
+        The prototypes' points.
+    sets : sequence of int arrays
+        Indices of every point set (one per region, or one of all points).
+    target : ndarray, shape (P, 2)
+
+    Returns
+    -------
+    weights : ndarray, shape (S, n)
+    miss : ndarray, shape (S,)
+        RMS distance (px) between the target points and their blend.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> protos = np.array([[[0.0, 0.0], [1.0, 0.0]], [[0.0, 2.0], [1.0, 2.0]]])
+    >>> w, miss = frame_weights(protos, [np.arange(2)], protos.mean(axis=0))
+    >>> w.round(6), miss.round(6)
+    (array([[0.5, 0.5]]), array([0.]))
+    """
+    return _per_set(protos, sets, target, simplex_least_squares)
+
+
+def clip_weights(
+    protos: np.ndarray,
+    sets: Sequence[np.ndarray],
+    targets: np.ndarray,
+    lam: float,
+    progress: Progress | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq 13-15 on every point set for a whole clip (λ = 0: eq 12 frame by frame).
+
+    Parameters
+    ----------
+    protos : ndarray, shape (n, P, 2)
+    sets : sequence of int arrays
+    targets : ndarray, shape (T, P, 2)
+    lam : float
+        Smoothness weight λ >= 0.
+    progress : callable, optional
+        Wraps the loop over point sets.
+
+    Returns
+    -------
+    weights : ndarray, shape (T, S, n)
+    miss : ndarray, shape (T, S)
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> protos = np.array([[[0.0, 0.0], [1.0, 0.0]], [[0.0, 2.0], [1.0, 2.0]]])
+    >>> w, _ = clip_weights(protos, [np.arange(2)], protos, 0.0)
+    >>> w.round(6)[:, 0]
+    array([[1., 0.],
+           [0., 1.]])
+    """
+    if lam < 0:
+        raise ValueError(f"lambda must not be negative, got {lam}")
+
+    def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        if lam == 0:
+            return np.stack([simplex_least_squares(a, bt) for bt in b])
+        return solve_temporal(a, b, lam)
+
+    return _per_set(protos, sets, targets, solve, progress)
