@@ -1,15 +1,13 @@
 """Animation stage (thesis 4.4, 5.4): weights over time, steady texture, retargeting.
 
-Weights of all frames are solved together per region (eq 13-15):
-
-    min  Σ_t ||A y_t - b_t||² / m  +  λ Σ_t ||y_{t+1} - y_t||²
-    s.t. Σ_i y_{t,i} = 1,  y_t >= 0   for every frame t,
-
-``A`` the region's prototype control points, ``b_t`` the frame's, ``m`` the
-number of coordinates (so λ means the same for small and large regions: one
-unit of λ trades a weight jump of 1 against a mean squared miss of 1 px²).
-It is one sparse banded QP per region, solved by piqp (clarabel if piqp stops
-short); λ = 0 solves the frames independently.
+An animation is made in two steps.  :func:`plan` does what must see the whole
+clip in order: the targets, the weights of all frames solved together per
+region (eq 13-15, :func:`facedetail.synthesis.weights.solve_temporal`), the
+high-band choices, their holds and fades, and the span check of every frame.
+It returns a :class:`Plan`, a small picklable value.  :func:`render` makes
+frame t from the plan alone, in any order and in any process that has a
+:class:`~facedetail.synthesis.Synthesizer` of the same model and settings.
+:func:`animate` is both, frame after frame.
 
 Texture must not flicker (5.4): a choice of high-band prototype (per region
 for ``enhance``, per region and tile for ``stats``) is held for at least
@@ -23,81 +21,183 @@ faces) is added to the actor's neutral points.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import warnings
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from .alignment import apply_affine, fit_similarity
+from .errors import ClampWarning, InputError
 from .landmarks import PointScheme
-from .synthesis import Selection, Synthesizer, simplex_least_squares
+from .synthesis import Mode, Selection, SpanCheck, SynthesisSettings, Synthesizer, check_span
+from .synthesis.weights import clip_weights
 
-__all__ = ["animate", "hold_choices", "retarget", "solve_temporal", "temporal_weights"]
+__all__ = [
+    "MAX_FRAMES_HELD",
+    "MAX_LAMBDA",
+    "AnimationSettings",
+    "Plan",
+    "animate",
+    "hold_choices",
+    "plan",
+    "render",
+    "retarget",
+    "temporal_weights",
+]
+
+MAX_LAMBDA = 1e6
+"""Largest λ: at 1e6 a weight jump of 1 costs as much as a miss of 1000 px on every
+point, so the weights are already constant over the clip; larger values only worsen
+the QP's conditioning."""
+
+MAX_FRAMES_HELD = 1000
+"""Largest ``hold`` and ``fade`` (frames): beyond half a minute a choice is simply never
+changed, which ``hold`` = the clip's length already says."""
+
+Progress = Callable[[Iterable, str], Iterable]
 
 
-def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
-    """The banded QP of eq 13-15 for one region, all frames at once.
+def _whole(value: object) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
-    Parameters
+
+@dataclass(frozen=True)
+class AnimationSettings:
+    """How an animation smooths its weights and holds its texture choices.
+
+    Attributes
     ----------
-    a : ndarray, shape (m, n)
-        Prototype control-point vectors (columns).
-    b : ndarray, shape (T, m)
-        Every frame's control-point vector.
     lam : float
-        Smoothness weight λ >= 0.
+        λ of eq 13: temporal smoothness of the weights (0 = every frame on
+        its own), in [0, :data:`MAX_LAMBDA`].
+    hold : int
+        Minimum number of frames a high-band choice is kept (1 = no hold).
+    fade : int
+        Frames over which a change of choice is cross-faded (0 = cut; at most ``hold``
+        is used).
 
-    Returns
+    Example
     -------
-    ndarray, shape (T, n)
-        Weights on the simplex for every frame.
+    >>> AnimationSettings(lam=0.5).validate().hold
+    4
     """
-    from qpsolvers import solve_qp
 
-    if lam < 0:
-        raise ValueError(f"lambda must not be negative, got {lam}")
-    t, n = b.shape[0], a.shape[1]
-    m = a.shape[0]
-    centre = a.mean(axis=1)  # see simplex_least_squares: a shift that the simplex ignores
-    a = a - centre[:, None]
-    b = b - centre
-    ata = a.T @ a / m
-    ridge = 1e-9 * max(np.trace(ata) / n, lam, 1e-12)  # strictly convex even without data
-    data = sp.kron(sp.eye(t), sp.csc_matrix(ata + ridge * np.eye(n)))
-    if t > 1 and lam > 0:
-        diff = sp.diags([-np.ones(t - 1), np.ones(t - 1)], [0, 1], shape=(t - 1, t))
-        smooth = sp.kron(diff.T @ diff, sp.eye(n)) * lam
-        p = (data + smooth).tocsc()
-    else:
-        p = data.tocsc()
-    q = -(b @ a).ravel() / m
-    eq = sp.kron(sp.eye(t), sp.csc_matrix(np.ones((1, n)))).tocsc()
-    y = None
-    # The QP is always feasible and convex; an interior-point solver can still stop short on
-    # badly scaled data, so a second solver and then looser tolerances are tried.
-    for solver, eps in (("piqp", 1e-10), ("clarabel", 1e-10), ("piqp", 1e-7)):
-        tol = (
-            {"eps_abs": eps, "eps_rel": eps}
-            if solver == "piqp"
-            else {"tol_gap_abs": eps, "tol_gap_rel": eps, "tol_feas": eps}
+    lam: float = 1.0
+    hold: int = 4
+    fade: int = 4
+
+    def validate(self) -> AnimationSettings:
+        """Raise :class:`~facedetail.errors.InputError` naming the first bad value.
+
+        Returns
+        -------
+        AnimationSettings
+            ``self``, for chaining.
+        """
+        lam = self.lam
+        if not (
+            isinstance(lam, int | float | np.floating | np.integer)
+            and not isinstance(lam, bool)
+            and math.isfinite(lam)
+            and 0 <= lam <= MAX_LAMBDA
+        ):
+            raise InputError(f"--lambda must be a number from 0 to {MAX_LAMBDA:g}, got {lam!r}")
+        if not (_whole(self.hold) and 1 <= self.hold <= MAX_FRAMES_HELD):
+            raise InputError(
+                f"--hold must be a whole number of frames from 1 to {MAX_FRAMES_HELD}, "
+                f"got {self.hold!r}"
+            )
+        if not (_whole(self.fade) and 0 <= self.fade <= MAX_FRAMES_HELD):
+            raise InputError(
+                f"--fade must be a whole number of frames from 0 to {MAX_FRAMES_HELD}, "
+                f"got {self.fade!r}"
+            )
+        return self
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Everything :func:`render` needs to make any frame of an animation.
+
+    A plain value (numpy arrays, strings, frozen settings; no model, no
+    synthesizer): it pickles, and any process holding a
+    :class:`~facedetail.synthesis.Synthesizer` of the same model and
+    :attr:`synthesis` settings renders from it.
+
+    Attributes
+    ----------
+    mode : str
+        The synthesis mode.
+    synthesis : SynthesisSettings
+        The settings of the synthesizer the plan was made with.
+    animation : AnimationSettings
+    model_shape : tuple of int
+        ``(prototypes, regions, canvas height, canvas width)`` of the model.
+    targets : ndarray, shape (T, n_extended, 2)
+        Target points of every frame, canvas coordinates.
+    weights : ndarray, shape (T, R, n)
+        The weights every frame uses (after the mode's weights rule).
+    region_modes : ndarray of str, shape (T, R)
+        How every region's high bands are made, per frame.
+    group_of_band : ndarray of int, shape (F,)
+    first, second : ndarray of int, shape (T, Q, R, G, G)
+        The held choices (the smallest integer type that holds the prototype
+        count) and the ones they fade into.
+    fade : ndarray of float32, shape (T, Q, R, G, G)
+    residual : ndarray, shape (T, R)
+        RMS miss (px) of every frame's blend of its control points.
+    clamped : ndarray of bool, shape (T, R)
+        Where the target lies outside what the prototypes span (the weights
+        were clamped to the simplex).
+    """
+
+    mode: str
+    synthesis: SynthesisSettings
+    animation: AnimationSettings
+    model_shape: tuple[int, int, int, int]
+    targets: np.ndarray
+    weights: np.ndarray
+    region_modes: np.ndarray
+    group_of_band: np.ndarray
+    first: np.ndarray
+    second: np.ndarray
+    fade: np.ndarray
+    residual: np.ndarray
+    clamped: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.targets)
+
+    def selection(self, t: int) -> Selection:
+        """Frame ``t``'s selection, as :meth:`Synthesizer.canvas` takes it."""
+        return Selection(
+            self.weights[t],
+            self.region_modes[t].tolist(),
+            self.group_of_band,
+            self.first[t].astype(np.int32),
+            self.second[t].astype(np.int32),
+            self.fade[t],
+            self.residual[t],
         )
-        y = solve_qp(p, q, A=eq, b=np.ones(t), lb=np.zeros(t * n), solver=solver, **tol)
-        if y is not None:
-            break
-    if y is None:  # pragma: no cover - not seen with any data so far
-        raise RuntimeError("the temporal weight QP found no solution")
-    y = np.clip(y.reshape(t, n), 0.0, None)
-    return y / y.sum(axis=1, keepdims=True)
+
+
+def _model_shape(synth: Synthesizer) -> tuple[int, int, int, int]:
+    m = synth.model
+    return (m.n_prototypes, m.n_regions, *m.canvas_shape)
 
 
 def temporal_weights(
     synth: Synthesizer,
     targets: np.ndarray,
-    lam: float = 1.0,
+    lam: float = AnimationSettings.lam,
     whole_face: bool = False,
-    progress: Callable[[Iterable, str], Iterable] | None = None,
+    progress: Progress | None = None,
 ) -> np.ndarray:
-    """Weights of every region in every frame.
+    """Weights of every region in every frame (eq 13-15).
 
     Parameters
     ----------
@@ -113,27 +213,152 @@ def temporal_weights(
     Returns
     -------
     ndarray, shape (T, R, n)
+
+    Example
+    -------
+    >>> w = temporal_weights(synth, targets, 1.0)  # doctest: +SKIP
     """
-    if lam < 0:
-        raise ValueError(f"lambda must not be negative, got {lam}")
-    protos = synth.model.canvas_points
-    sets = [np.arange(synth.model.scheme.n_points)] if whole_face else synth.point_sets
-    loop = range(len(sets)) if progress is None else progress(range(len(sets)), "weights")
-    out = []
-    for r in loop:
-        idx = sets[r]
-        a = protos[:, idx].reshape(len(protos), -1).T
-        b = targets[:, idx].reshape(len(targets), -1)
-        if lam == 0:
-            out.append(np.stack([simplex_least_squares(a, bt) for bt in b]))
-        else:
-            out.append(solve_temporal(a, b, lam))
-    w = np.stack(out, axis=1)
-    return np.repeat(w, synth.n_regions, axis=1) if whole_face else w
+    return _temporal_weights(synth, targets, lam, whole_face, progress)[0]
+
+
+def _temporal_weights(
+    synth: Synthesizer,
+    targets: np.ndarray,
+    lam: float,
+    whole_face: bool,
+    progress: Progress | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weights (T, R, n) and RMS misses (T, R) of every region in every frame."""
+    sets = synth.weight_sets(whole_face)
+    w, miss = clip_weights(synth.model.canvas_points, sets, targets, lam, progress)
+    if whole_face:
+        return np.repeat(w, synth.n_regions, axis=1), np.repeat(miss, synth.n_regions, axis=1)
+    return w, miss
+
+
+def _span(
+    synth: Synthesizer, targets: np.ndarray, miss: np.ndarray, lam: float, whole_face: bool
+) -> SpanCheck:
+    """Which frames' regions lie outside the prototypes' span.
+
+    With λ > 0 a blend also misses its targets because it is smooth; the
+    simplex clamps only what eq 12 frame by frame cannot reach.  A frame's
+    own eq 12 miss is at most its smoothed one, so only the (frame, region)
+    pairs that the smoothed miss flags are solved again on their own.
+    """
+    span = check_span(miss, targets)
+    if lam == 0 or not span.clamped.any():
+        return span
+    own = miss.copy()
+    for t in np.flatnonzero(span.clamped.any(axis=1)):
+        own[t] = synth.weights(targets[t], whole_face)[1]
+    return check_span(own, targets)
+
+
+def plan(
+    synth: Synthesizer,
+    points: np.ndarray,
+    mode: Mode = "auto",
+    settings: AnimationSettings | None = None,
+    progress: Progress | None = None,
+) -> Plan:
+    """The sequential part of an animation: weights over time, held choices, fades.
+
+    Warns one :class:`~facedetail.errors.ClampWarning` saying how many frames
+    and which regions lie outside what the prototypes span.
+
+    Parameters
+    ----------
+    synth : Synthesizer
+    points : ndarray, shape (T, n_points, 2)
+        The actor's target control points per frame (frame coordinates, no NaN).
+    mode : str
+        A synthesis mode (:data:`facedetail.synthesis.MODES`).
+    settings : AnimationSettings, optional
+        By default ``AnimationSettings()``.
+    progress : callable, optional
+        Wraps the weight solve.
+
+    Returns
+    -------
+    Plan
+
+    Example
+    -------
+    >>> p = plan(synth, points, "auto", AnimationSettings(lam=1.0))  # doctest: +SKIP
+    >>> frame = render(synth, p, 0)  # doctest: +SKIP
+    """
+    settings = (settings or AnimationSettings()).validate()
+    whole_face = synth.whole_face(mode)
+    if len(points) == 0:
+        raise InputError("no frames to animate")
+    targets = np.stack([synth.canvas_points(p) for p in points])
+    weights, miss = _temporal_weights(synth, targets, settings.lam, whole_face, progress)
+    span = _span(synth, targets, miss, settings.lam, whole_face)
+    if span.clamped.any():
+        warnings.warn(span.message(), ClampWarning, stacklevel=2)
+    selections = [synth.select(synth.mode_weights(w, mode), mode) for w in weights]
+    first, second, alpha = hold_choices(
+        np.stack([s.first for s in selections]), settings.hold, settings.fade
+    )
+    index = np.min_scalar_type(synth.model.n_prototypes - 1)
+    return Plan(
+        mode=mode,
+        synthesis=synth.settings,
+        animation=settings,
+        model_shape=_model_shape(synth),
+        targets=targets,
+        weights=np.stack([s.weights for s in selections]),
+        region_modes=np.array([s.modes for s in selections]),
+        group_of_band=selections[0].group_of_band,
+        first=first.astype(index),
+        second=second.astype(index),
+        fade=alpha,
+        residual=miss,
+        clamped=span.clamped,
+    )
+
+
+def render(synth: Synthesizer, plan: Plan, t: int) -> np.ndarray:
+    """Frame ``t`` of a planned animation, from the plan alone (any order, any process).
+
+    Parameters
+    ----------
+    synth : Synthesizer
+        Of the model and with the settings the plan was made with.
+    plan : Plan
+    t : int
+        Frame index, ``0 <= t < plan.n_frames``.
+
+    Returns
+    -------
+    ndarray, shape (frame H, frame W, 3), uint8
+
+    Raises
+    ------
+    ValueError
+        When ``synth``'s settings or model differ from the plan's.
+
+    Example
+    -------
+    >>> frames = [render(synth, p, t) for t in range(p.n_frames)]  # doctest: +SKIP
+    """
+    if synth.settings != plan.synthesis:
+        raise ValueError(
+            f"the plan was made with {plan.synthesis}, the synthesizer has {synth.settings}"
+        )
+    if _model_shape(synth) != plan.model_shape:
+        raise ValueError(
+            f"the plan was made for a model of shape {plan.model_shape} "
+            f"(prototypes, regions, canvas), the synthesizer's is {_model_shape(synth)}"
+        )
+    if not 0 <= t < plan.n_frames:
+        raise IndexError(f"frame {t} is outside the plan's {plan.n_frames} frames")
+    return synth.render(synth.canvas(plan.selection(t)), plan.targets[t])
 
 
 def hold_choices(
-    raw: np.ndarray, hold: int = 4, fade: int = 4
+    raw: np.ndarray, hold: int = AnimationSettings.hold, fade: int = AnimationSettings.fade
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hold every choice for at least ``hold`` frames and cross-fade changes.
 
@@ -152,6 +377,13 @@ def hold_choices(
         Per frame, the choice faded from and the one faded to (equal outside a fade).
     alpha : ndarray, shape (T, ...)
         Weight of ``second``.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> first, second, alpha = hold_choices(np.array([0, 1, 0, 0, 2]), hold=2, fade=1)
+    >>> second.tolist(), alpha.tolist()
+    ([0, 1, 1, 0, 0], [0.0, 0.5, 0.0, 0.5, 0.0])
     """
     if hold < 1 or fade < 0:
         raise ValueError("hold must be at least 1 and fade not negative")
@@ -194,6 +426,10 @@ def retarget(
     -------
     ndarray, shape (T, P, 2)
         Control points for the actor, in the actor's neutral head position.
+
+    Example
+    -------
+    >>> out = retarget(driver_points, 0, model.points[0], model.scheme)  # doctest: +SKIP
     """
     stable = list(scheme.stable)
     base = driver[driver_neutral]
@@ -206,13 +442,12 @@ def retarget(
 def animate(
     synth: Synthesizer,
     points: np.ndarray,
-    mode: str = "auto",
-    lam: float = 1.0,
-    hold: int = 4,
-    fade: int = 4,
-    progress: Callable[[Iterable, str], Iterable] | None = None,
+    mode: Mode = "auto",
+    settings: AnimationSettings | None = None,
+    progress: Progress | None = None,
+    **changes,
 ) -> Iterator[np.ndarray]:
-    """Synthesize an animation, frame by frame.
+    """Synthesize an animation: :func:`plan` (at the call), then :func:`render` of each frame.
 
     Parameters
     ----------
@@ -221,27 +456,27 @@ def animate(
         The actor's target control points per frame (frame coordinates, no NaN).
     mode : str
         A synthesis mode (:data:`facedetail.synthesis.MODES`).
-    lam : float
-        Temporal smoothness λ (0 = independent frames).
-    hold, fade : int
-        Frames a high-band choice is held at least, and over which changes fade.
+    settings : AnimationSettings, optional
+        By default ``AnimationSettings()``.
     progress : callable, optional
         Wraps the weight solve and the frame loop.
+    **changes
+        ``lam``, ``hold`` or ``fade`` overriding ``settings``.
 
     Yields
     ------
     ndarray, shape (frame H, frame W, 3), uint8
+
+    Example
+    -------
+    >>> frames = list(animate(synth, points, "auto", lam=0.5))  # doctest: +SKIP
     """
-    targets = np.stack([synth.canvas_points(p) for p in points])
-    weights = temporal_weights(
-        synth, targets, lam, whole_face=synth.whole_face(mode), progress=progress
-    )
-    selections = [
-        synth.select(synth.mode_weights(w, mode), synth.selection_mode(mode)) for w in weights
-    ]
-    first, second, alpha = hold_choices(np.stack([s.first for s in selections]), hold, fade)
-    loop = range(len(points)) if progress is None else progress(range(len(points)), "frames")
-    for t in loop:
-        s = selections[t]
-        sel = Selection(s.weights, s.modes, s.group_of_band, first[t], second[t], alpha[t])
-        yield synth.render(synth.canvas(sel), targets[t])
+    settings = dataclasses.replace(settings or AnimationSettings(), **changes)
+    made = plan(synth, points, mode, settings, progress)  # now: bad input fails at the call
+    return _render_all(synth, made, progress)
+
+
+def _render_all(synth: Synthesizer, made: Plan, progress: Progress | None) -> Iterator[np.ndarray]:
+    loop = range(made.n_frames)
+    for t in loop if progress is None else progress(loop, "frames"):
+        yield render(synth, made, t)

@@ -286,7 +286,7 @@ class Evaluator:
         """The clip animated by its own track (or, for ``warp_only``, warped through)."""
         if mode == "warp_only":
             return (self.warp_only(f, p) for f, p in zip(frames, points, strict=True))
-        return animate(self.synth, points, mode, lam, hold, fade)
+        return animate(self.synth, points, mode, lam=lam, hold=hold, fade=fade)
 
 
 def worst_index(values: Sequence[float], metric: str) -> int:
