@@ -1,5 +1,7 @@
 """Evaluation metrics and modes, on the synthetic actor where the truth is exact."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -146,8 +148,11 @@ def test_run_evaluation_on_the_synthetic_actor():
     s = synthetic_model()
 
     class Clip:
-        kind, fps, path = "video", 30.0, __import__("pathlib").Path("synthetic.mp4")
-        names = [f"frame {i}" for i in range(len(s.frames))]
+        kind, fps, path = "video", 30.0, Path("synthetic.mp4")
+
+        @property
+        def names(self):
+            return [f"frame {i}" for i in range(len(s.frames))]
 
         def __len__(self):
             return len(s.frames)

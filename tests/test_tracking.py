@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -126,7 +128,7 @@ class _Source:
     """What align_track reads of a FrameSource."""
 
     def __init__(self, n, size=(100, 120)):
-        self.n, self.size, self.fps, self.path = n, size, 25.0, "clip.mp4"
+        self.n, self.size, self.fps, self.path = n, size, 25.0, Path("clip.mp4")
 
     def __len__(self):
         return self.n
@@ -155,7 +157,7 @@ def test_align_track_lays_rows_over_the_frames():
     "frames,size,pattern",
     [
         ([-1, 3, 50], None, "p.csv: frame -1 is out of range"),  # the first bad one, not the max
-        ([0, 1, 2], (480, 480), r"points are for 480x480 frames, clip.mp4 has 120x100"),
+        ([0, 1, 2], (480, 480), r"points are for 480x480 frames, but clip.mp4 is 120x100"),
     ],
 )
 def test_align_track_refuses_a_file_for_another_clip(frames, size, pattern):

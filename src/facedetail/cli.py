@@ -58,10 +58,14 @@ def _missing(names: Sequence[str], found: np.ndarray, path, what: str) -> None:
 
 
 def _outputs(out, inputs: Sequence, suffixes: Sequence[str] | None, what: str) -> Path:
-    """Check an output before any work (suffix, writable, not one of the inputs)."""
+    """Check an output before any work (suffix, writable, not one of the inputs).
+
+    Without ``suffixes`` the output is a folder (written whole by ``atomic_dir``).
+    """
     from .io import check_output
 
-    return check_output(out, [i for i in inputs if i], suffixes, what)
+    kind = "file" if suffixes else "dir"
+    return check_output(out, [i for i in inputs if i], suffixes, what, kind)
 
 
 def _source_track(args, source):

@@ -92,6 +92,7 @@ __all__ = [
     "open_source",
     "read_track",
     "terminate_on_signals",
+    "write_image",
     "write_points",
     "write_track",
     "write_video",
@@ -1133,6 +1134,24 @@ def match_frame_size(
             f"{name}: the points are for {have[1]}x{have[0]} frames, but {source.path} is "
             f"{want[1]}x{want[0]} (a track of another clip?)"
         )
+
+
+def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
+    """Write an RGB uint8 image (PNG or JPEG, by the suffix) atomically.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> out = Path(tempfile.mkdtemp()) / "face.png"
+    >>> write_image(out, np.zeros((4, 4, 3), np.uint8))
+    >>> out.is_file()
+    True
+    """
+    import imageio.v3 as iio
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, np.asarray(image, dtype=np.uint8), extension=path.suffix.lower())
 
 
 def write_track(path: str | os.PathLike, track: Track) -> None:

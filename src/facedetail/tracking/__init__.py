@@ -251,7 +251,7 @@ def align_track(track, source, path: str | Path):
         For a frame index outside the source, a stored frame size other than
         the source's, or a point outside the frame.
     """
-    from ..io import Track
+    from ..io import Track, match_frame_size
 
     frames = np.asarray(track.frames)
     bad = [int(f) for f in frames if not 0 <= f < len(source)]
@@ -259,11 +259,7 @@ def align_track(track, source, path: str | Path):
         raise InputError(
             f"{path}: frame {bad[0]} is out of range: {source.path} has {len(source)} frames"
         )
-    if track.frame_size is not None and tuple(track.frame_size) != tuple(source.size):
-        (h1, w1), (h2, w2) = track.frame_size, source.size
-        raise InputError(
-            f"{path}: its points are for {w1}x{h1} frames, {source.path} has {w2}x{h2} frames"
-        )
+    match_frame_size(track, source, path)
     _check_inside(track, source.size, path)
     _check_spikes(track, path)
     points = np.full((len(source), track.n_points, 2), np.nan)
@@ -273,10 +269,11 @@ def align_track(track, source, path: str | Path):
     return Track(points, found, source.fps, source.size, _resolved(source.path), track.stable)
 
 
-#: A point that leaves its path by more than this fraction of the face's size for one
-#: frame and comes back is a mistyped or mis-detected marker, not motion (at 24 fps and
-#: above no expression moves a point a quarter of the face and back within two frames).
-SPIKE_FRACTION = 0.25
+#: A point that leaves its path by more than this many face sizes (the RMS distance of the
+#: points from their centroid) for one frame and comes back is a mistyped or mis-detected
+#: point, not motion.  Real mouths come near a quarter: dlib's inner lip on man-mouth
+#: sampled at 7.5 fps jumps 0.26 and back; a wild point is usually many face sizes off.
+SPIKE_FRACTION = 1.0
 
 
 def _check_inside(track, size: tuple[int, int], path) -> None:
