@@ -1,0 +1,532 @@
+"""The studio: its API's validation, the newest-only request rule, the video path, and the page
+in a real browser (Debian's Chromium driven by Playwright).
+
+The model is the synthetic actor (68 dlib-layout points, exact), built small (16x16 tile grid,
+at most 6 regions, 8 prototypes, 224x224 frames) so the module needs no clip and starts fast.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from studio_helpers import (
+    box_change,
+    canvas_image,
+    chromium_path,
+    decode,
+    drag,
+    launch,
+    part_boxes,
+    resident_mb,
+    running,
+)
+
+from facedetail.actor import BuildConfig, build_actor_model
+from facedetail.alignment import apply_affine
+from facedetail.errors import InputError
+from facedetail.io import open_source, read_track
+from facedetail.landmarks import scheme_for
+from facedetail.model_file import save_model
+from facedetail.prototypes import select_prototypes
+from facedetail.studio import create_app, serve
+from facedetail.studio.app import is_local, keyframe_points, point_groups
+from facedetail.synthesis import Synthesizer
+from facedetail.synthetic import synthetic_clip
+
+httpx = pytest.importorskip("httpx")
+
+# JPEG (quality 90) against the exact image: mean and 99th-percentile absolute error, grey levels.
+JPEG_MEAN, JPEG_P99 = 2.0, 16
+
+
+@pytest.fixture(scope="module")
+def model():
+    frames, points, _ = synthetic_clip(40, 224, seed=0)
+    scheme = scheme_for(68)
+    idx = select_prototypes(points, scheme.stable, 8)
+    return build_actor_model(
+        [frames[i] for i in idx],
+        points[idx],
+        scheme,
+        BuildConfig(grid=16, max_regions=6),
+        frame_indices=idx,
+        source="synthetic",
+    )
+
+
+@pytest.fixture(scope="module")
+def synth(model):
+    return Synthesizer(model)
+
+
+@pytest.fixture(scope="module")
+def server(model, synth, tmp_path_factory):
+    app = create_app(model, synth, workdir=tmp_path_factory.mktemp("studio-work"))
+    with running(app) as url:
+        yield url, app.state.studio
+
+
+@pytest.fixture(scope="module")
+def client(server):
+    with httpx.Client(base_url=server[0], timeout=60) as c:
+        yield c
+
+
+def body(model, points=None, **kw):
+    pts = model.points[0] if points is None else points
+    return {"points": np.asarray(pts, dtype=float).tolist(), **kw}
+
+
+# ----------------------------------------------------------------------------- API
+
+
+def test_render_answers_the_synthesized_jpeg_and_its_weights(model, synth, client):
+    r = client.post("/api/render", json=body(model, mode="blend", client="t1", seq=1))
+    assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
+    meta = json.loads(r.headers["x-studio"])
+    assert meta["seq"] == 1 and meta["mode"] == "blend" and len(meta["top"]) == model.n_regions
+    # The neutral's own points: prototype 0 takes (almost) all the weight everywhere.
+    assert all(t[0][0] == 0 and t[0][1] > 0.95 for t in meta["top"])
+    image = decode(r.content)
+    exact, _ = synth.synthesize(model.points[0], "blend")
+    err = np.abs(image.astype(float) - exact)
+    assert err.mean() < JPEG_MEAN and np.percentile(err, 99) < JPEG_P99
+
+
+def test_png_render_is_the_library_image_exactly(model, synth, client):
+    pts = model.points[3]
+    r = client.post("/api/render", json=body(model, pts, mode="enhance", format="png"))
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        exact, _ = synth.synthesize(pts, "enhance")
+    assert np.array_equal(decode(r.content), exact)
+
+
+@pytest.mark.parametrize(
+    ("payload", "status", "message"),
+    [
+        ('{"points": [[NaN, 1]], "mode": "auto"}', 422, "finite"),
+        ("not json", 422, "JSON"),
+        ('{"points": [[1, 2], [3, 4]], "mode": "auto"}', 422, "2 control points, the model has 68"),
+        (None, 422, "mode must be one of"),  # unknown mode, built below
+        (None, 422, "point 5 at"),  # far outside the frame
+        (None, 422, "finite"),  # Infinity
+        (None, 422, "Extra inputs"),
+        (None, 413, "limit"),  # huge body
+    ],
+)
+def test_malformed_render_requests_get_one_line_4xx(model, client, payload, status, message):
+    pts = np.asarray(model.points[0], dtype=float).tolist()
+    if payload is None:
+        if "mode must" in message:
+            payload = json.dumps({"points": pts, "mode": "sharpest"})
+        elif "point 5" in message:
+            far = [list(p) for p in pts]
+            far[5] = [1e7, 3.0]
+            payload = json.dumps({"points": far})
+        elif status == 413:
+            payload = json.dumps({"points": pts, "pad": "x" * 400_000})
+        elif "Extra" in message:
+            payload = json.dumps({"points": pts, "shell": "rm -rf /"})
+        else:
+            bad = [list(p) for p in pts]
+            bad[0][0] = float("inf")
+            payload = json.dumps({"points": bad})  # json writes Infinity
+    r = client.post("/api/render", content=payload, headers={"content-type": "application/json"})
+    assert r.status_code == status, r.text
+    doc = r.json()
+    assert list(doc) == ["error"] and "\n" not in doc["error"] and message in doc["error"]
+
+
+def test_a_streamed_body_over_the_limit_is_refused_and_the_server_keeps_serving(model, client):
+    def chunks():
+        for _ in range(100):
+            yield b" " * 10_000  # 1 MB with no Content-Length (chunked)
+
+    r = client.post("/api/render", content=chunks(), headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "limit" in r.json()["error"]
+    assert client.post("/api/render", json=body(model)).status_code == 200
+
+
+def test_an_older_waiting_request_of_a_client_is_dropped(model, server, client):
+    """Requests 1..4 of one client sent at once: the newest is computed, older ones that still
+    wait for the synthesizer when a newer one has arrived answer 409."""
+    url, state = server
+    results = {}
+
+    def go(seq):
+        with httpx.Client(base_url=url, timeout=60) as c:
+            pts = np.asarray(model.points[0], dtype=float) + seq * 0.5
+            results[seq] = c.post("/api/render", json=body(model, pts, client="burst", seq=seq))
+
+    with state.lock:  # hold the synthesizer so all four queue behind it
+        threads = [threading.Thread(target=go, args=(s,)) for s in (1, 2, 3, 4)]
+        for t in threads:
+            t.start()
+        deadline = time.monotonic() + 10
+        while state.newest("burst") < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    for t in threads:
+        t.join()
+    assert results[4].status_code == 200
+    assert {results[s].status_code for s in (1, 2, 3)} == {409}
+    assert "superseded" in results[1].json()["error"]
+
+
+def test_model_info_lists_points_groups_regions_and_prototypes(model, client):
+    info = client.get("/api/model").json()
+    assert info["n_points"] == 68 and len(info["neutral"]) == 68
+    assert info["groups"]["mouth"] == list(range(48, 68))
+    assert len(info["prototypes"]) == model.n_prototypes
+    assert np.array(info["regions"]).shape == (16, 16)
+    assert len(info["region_names"]) == model.n_regions
+    assert client.get("/api/thumb/0").headers["content-type"] == "image/jpeg"
+    r = client.get(f"/api/thumb/{model.n_prototypes}")
+    assert r.status_code == 404 and "no prototype" in r.json()["error"]
+
+
+def test_groups_fall_back_to_all_points_for_a_marker_scheme(model):
+    class Markers:
+        scheme = scheme_for(12)
+
+    assert point_groups(Markers()) == {"all": list(range(12))}
+    assert point_groups(model)["jaw"] == list(range(17))
+
+
+def test_keyframes_are_interpolated_linearly_and_the_last_is_held():
+    a, b = np.zeros((68, 2)), np.ones((68, 2))
+    pts = keyframe_points([a, b], [0.1, 0.2])
+    assert len(pts) == 3 + 6
+    assert np.allclose(pts[:3, 0, 0], [0, 1 / 3, 2 / 3]) and np.allclose(pts[3:], 1)
+
+
+def test_video_bounds_are_checked(model, client):
+    pts = np.asarray(model.points[0], dtype=float).tolist()
+    kf = {"points": pts, "duration": 1.0}
+    cases = [
+        ({"keyframes": []}, "at least 1"),
+        ({"keyframes": [kf] * 65}, "65 keyframes, the limit is 64"),
+        ({"keyframes": [{"points": pts, "duration": 11}]}, "lasts 11 s, the limit is 10 s"),
+        ({"keyframes": [{"points": pts, "duration": 10}] * 7}, "last 70 s, the limit is 60 s"),
+        ({"keyframes": [{"points": pts, "duration": -1}]}, "greater than 0"),
+        ({"keyframes": [{"points": pts[:5], "duration": 1}]}, "keyframe 0: 5 control points"),
+        ({"keyframes": [kf], "mode": "nope"}, "mode must be one of"),
+    ]
+    for doc, message in cases:
+        r = client.post("/api/video", json=doc)
+        assert r.status_code == 422 and message in r.json()["error"], (message, r.text)
+
+
+def test_keyframes_render_to_an_mp4(model, client, tmp_path):
+    a = np.asarray(model.points[0], dtype=float)
+    b = np.asarray(model.points[4], dtype=float)
+    doc = {
+        "mode": "auto",
+        "keyframes": [
+            {"points": a.tolist(), "duration": 0.2},
+            {"points": b.tolist(), "duration": 0.1},
+        ],
+    }
+    job = client.post("/api/video", json=doc).json()
+    assert job["total"] == 9
+    deadline = time.monotonic() + 120
+    while (st := client.get(f"/api/video/{job['id']}").json())["state"] not in (
+        "done",
+        "failed",
+    ):
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    assert st["state"] == "done" and st["done"] == 9, st
+    r = client.get(f"/api/video/{job['id']}/mp4")
+    assert r.status_code == 200 and r.headers["content-type"] == "video/mp4"
+    (tmp_path / "v.mp4").write_bytes(r.content)
+    assert len(open_source(tmp_path / "v.mp4")) == 9
+
+
+def test_closing_the_studio_cancels_a_render_and_leaves_no_file(model, synth, tmp_path):
+    work = tmp_path / "work"
+    app = create_app(model, synth, workdir=work)
+    state = app.state.studio
+    many = np.repeat(np.asarray(model.points[:1], dtype=float), 600, axis=0)
+    job = state.start_video(many, "auto")
+    deadline = time.monotonic() + 60
+    while job.done < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert job.done >= 2 and list(work.glob("*.part.mp4"))  # a partial file exists mid-render
+    state.close()
+    assert job.state == "cancelled" and not work.exists()
+
+
+def test_serve_warns_for_a_public_host_and_refuses_a_busy_port(model, tmp_path, capsys):
+    assert is_local("127.0.0.1") and is_local("::1") and is_local("localhost")
+    assert not is_local("0.0.0.0") and not is_local("192.168.1.4")
+    path = tmp_path / "m.fdm"
+    save_model(model, path)
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(InputError, match=f"cannot listen on 0.0.0.0:{port}"):
+            serve(path, host="0.0.0.0", port=port)
+    assert "anyone who can reach this machine" in capsys.readouterr().err
+    with pytest.raises(InputError, match="no such model file"):
+        serve(tmp_path / "missing.fdm")
+
+
+def test_bounded_load_200_drags_from_4_clients(model, synth, server):
+    """200 drag requests, 4 clients each keeping 2 in flight: every request is answered (200 or
+    409 stale), the newest request of every client is rendered, and its image is the one for
+    its points.  Resident memory before and after is printed (the 2,000-request version is
+    benchmarks/studio_latency.py --load)."""
+    url, _ = server
+    rng = np.random.default_rng(0)
+    neutral = np.asarray(model.points[0], dtype=float)
+    per_client, statuses, last = 50, [], {}
+    before = resident_mb()
+
+    def client_loop(name):
+        with httpx.Client(base_url=url, timeout=120) as c:
+            pending = []
+            for seq in range(1, per_client + 1):
+                pts = neutral.copy()
+                pts[48:68] += rng.normal(0, 1.0, (20, 2))
+                pending.append((seq, pts, threading.Thread()))
+            lock = threading.Lock()
+            sem = threading.Semaphore(2)
+
+            def one(seq, pts):
+                try:
+                    r = c.post("/api/render", json=body(model, pts, client=name, seq=seq))
+                    with lock:
+                        statuses.append(r.status_code)
+                        if seq == per_client:
+                            last[name] = (pts, r)
+                finally:
+                    sem.release()
+
+            threads = []
+            for seq, pts, _ in pending:
+                sem.acquire()
+                t = threading.Thread(target=one, args=(seq, pts))
+                t.start()
+                threads.append(t)
+            for t in threads:
+                t.join()
+
+    clients = [threading.Thread(target=client_loop, args=(f"load{k}",)) for k in range(4)]
+    for t in clients:
+        t.start()
+    for t in clients:
+        t.join()
+    after = resident_mb()
+    print(
+        f"\nload: {len(statuses)} requests, {statuses.count(200)} rendered, "
+        f"{statuses.count(409)} stale; resident {before:.0f} MB before, {after:.0f} MB after"
+    )
+    assert len(statuses) == 200 and set(statuses) <= {200, 409}
+    for name in (f"load{k}" for k in range(4)):
+        pts, r = last[name]
+        assert r.status_code == 200 and json.loads(r.headers["x-studio"])["seq"] == per_client
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            exact, _ = synth.synthesize(pts, "auto")
+        assert np.abs(decode(r.content).astype(float) - exact).mean() < JPEG_MEAN
+
+
+# ------------------------------------------------------------------------- browser
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if chromium_path() is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is not installed (apt-get install -y chromium); CI needs it")
+        pytest.skip("browser tests need Debian's chromium: apt-get install -y chromium")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        b = launch(p)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, server):
+    ctx = browser.new_context(viewport={"width": 1280, "height": 900}, accept_downloads=True)
+    pg = ctx.new_page()
+    errors = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(server[0] + "/")
+    pg.wait_for_selector("body[data-ready='1']", timeout=60_000)
+    yield pg
+    ctx.close()
+    assert not errors, errors
+
+
+def test_page_shows_the_neutral_face_and_the_points(model, synth, page):
+    assert page.locator("#points circle").count() == 68
+    shown = canvas_image(page)
+    exact, _ = synth.synthesize(model.points[0], "auto")
+    err = np.abs(shown.astype(float) - exact)
+    assert err.mean() < JPEG_MEAN and np.percentile(err, 99) < JPEG_P99
+    assert page.locator("#thumbs img").count() == model.n_prototypes
+
+
+def test_dragging_the_lower_lip_changes_the_mouth_not_the_forehead(model, page):
+    """The issue's 30 px on the 480x480 man-mouth clip (a face 221 px wide), scaled to the
+    synthetic face.  The mouth box must change at least twice as much as the forehead box; the
+    forehead is not still, because the Beier-Neely field warp is global: moving the lip moves
+    every pixel a little, and the synthetic actor's hairline sits right above its forehead box
+    (on man-mouth, measured through the library: mouth 3.25, forehead 0.44 grey levels)."""
+    neutral = np.asarray(model.points[0], dtype=float)
+    dy = round(30 * np.ptp(neutral[:17, 0]) / 221)
+    before = canvas_image(page)
+    drag(page, 57, dy=dy)
+    after = canvas_image(page)
+    boxes = part_boxes(neutral)
+    mouth = box_change(before, after, boxes["mouth"])
+    forehead = box_change(before, after, boxes["forehead"])
+    print(f"\ndrag point 57 by {dy} px: mouth box {mouth:.2f}, forehead box {forehead:.2f} grey")
+    assert mouth > 4.0 and forehead < 0.5 * mouth
+    # The page sent the dragged point where the mouse left it.
+    sent = page.evaluate("studio.base[57]")
+    assert sent[1] == pytest.approx(neutral[57][1] + dy, abs=1.0)
+    # Undo brings the neutral back, redo the drag.
+    page.click("#undo")
+    page.evaluate("studio.idle()")
+    assert box_change(before, canvas_image(page), boxes["mouth"]) < 0.5
+    page.click("#redo")
+    page.evaluate("studio.idle()")
+    assert box_change(after, canvas_image(page), boxes["mouth"]) < 0.5
+
+
+def test_mode_switch_and_compare(model, page):
+    drag(page, 57, dy=12)
+    auto = canvas_image(page)
+    page.select_option("#mode", "blend")
+    page.evaluate("studio.idle()")
+    blend = canvas_image(page)
+    assert np.abs(auto.astype(float) - blend).mean() > 0.05
+    page.select_option("#mode", "enhance")
+    page.check("#compare")
+    page.evaluate("studio.idle()")
+    assert page.locator("#view-compare").is_visible()
+    left, right = canvas_image(page), canvas_image(page, "#face-compare")
+    assert np.abs(left.astype(float) - right).mean() > 0.05  # enhance vs blend differ
+    assert page.locator("#zoom-mouth-b").is_visible()
+    page.check("#flip")
+    assert not page.locator("#view-compare").is_visible()
+    page.uncheck("#compare")
+    page.evaluate("studio.idle()")
+    assert not page.locator("#zoom-mouth-b").is_visible()
+
+
+def test_exported_points_synthesize_to_the_image_the_page_shows(model, page, tmp_path):
+    drag(page, 48, dx=-8, dy=-6, steps=8)  # a mouth corner up and out
+    drag(page, 54, dx=8, dy=-6, steps=8)
+    shown = canvas_image(page)
+    with page.expect_download() as dl:
+        page.click("#export-json")
+    points_file = tmp_path / "points.json"
+    dl.value.save_as(points_file)
+    track = read_track(points_file)
+    assert track.points.shape == (1, 68, 2)
+    model_file = tmp_path / "m.fdm"
+    save_model(model, model_file)
+    out = tmp_path / "out.png"
+    src = str(Path(__import__("facedetail").__file__).parents[1])
+    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    cmd = [sys.executable, "-m", "facedetail.cli", "synthesize", str(model_file)]
+    cmd += ["--points", str(points_file), "--mode", "auto", "-o", str(out), "-q"]
+    subprocess.run(cmd, check=True, env=env, capture_output=True, timeout=300)
+    import imageio.v3 as iio
+
+    exact = iio.imread(out)[..., :3]
+    err = np.abs(shown.astype(float) - exact)
+    print(f"\npage vs CLI synthesize: mean {err.mean():.2f}, p99 {np.percentile(err, 99):.0f}")
+    assert err.mean() < JPEG_MEAN and np.percentile(err, 99) < JPEG_P99
+    with page.expect_download() as dl:
+        page.click("#export-png")
+    png = tmp_path / "page.png"
+    dl.value.save_as(png)
+    assert np.array_equal(iio.imread(png)[..., :3], exact)
+
+
+def test_malformed_requests_then_the_page_still_works(model, page, server):
+    url, _ = server
+    with httpx.Client(base_url=url, timeout=30) as c:
+        pts = np.asarray(model.points[0], dtype=float).tolist()
+        bad = [
+            '{"points": [[NaN, 0]]}',
+            json.dumps({"points": pts[:67]}),
+            json.dumps({"points": pts, "mode": "best"}),
+            json.dumps({"points": pts, "x": "y" * 300_000}),
+        ]
+        codes = [
+            c.post("/api/render", content=b, headers={"content-type": "application/json"})
+            for b in bad
+        ]
+    assert [r.status_code for r in codes] == [422, 422, 422, 413]
+    before = canvas_image(page)
+    drag(page, 57, dy=20)
+    boxes = part_boxes(model.points[0])
+    assert box_change(before, canvas_image(page), boxes["mouth"]) > 2.0
+
+
+def test_prototype_click_intensity_regions_clamp_and_keyframes(model, page):
+    page.locator("#thumbs img").nth(3).click()
+    page.evaluate("studio.idle()")
+    p3 = np.asarray(model.points[3], dtype=float)
+    expected = apply_affine(model.pose_similarity(p3), p3)  # in the neutral's head position
+    assert np.allclose(page.evaluate("studio.base"), expected, atol=1e-3)
+    proto_img = canvas_image(page)
+    page.fill("#intensity", "0")  # 0 %: every displacement from the neutral scaled away
+    page.evaluate("studio.idle()")
+    zero = canvas_image(page)
+    page.click("#reset")
+    page.evaluate("studio.idle()")
+    neutral = canvas_image(page)
+    assert box_change(zero, neutral, (0, 0, 224, 224)) < 0.5
+    assert box_change(proto_img, neutral, (0, 0, 224, 224)) > 0.5
+    # Far outside the span: the notice names clamped regions.
+    drag(page, 8, dy=60)
+    notice = page.locator("#clamp")
+    assert notice.is_visible() and "region" in notice.inner_text()
+    # Hovering the overlay shows a region's top prototypes.
+    page.check("#show-regions")
+    box = page.locator("#points").bounding_box()
+    mouth = model.points[0][62]
+    page.mouse.move(box["x"] + mouth[0], box["y"] + mouth[1])
+    tip = page.locator("#tooltip")
+    assert tip.is_visible() and "region" in tip.inner_text()
+    # Two keyframes, render, download.
+    page.fill("#kf-duration", "0.2")
+    page.click("#kf-add")
+    page.click("#reset")
+    page.click("#kf-add")
+    page.click("#kf-render")
+    page.wait_for_selector("#kf-download:not([hidden])", timeout=120_000)
+    assert "12/12" in page.locator("#kf-status").inner_text()
+
+
+def test_screenshot(page, tmp_path):
+    drag(page, 57, dy=15)
+    page.check("#compare")
+    page.evaluate("studio.idle()")
+    path = tmp_path / "studio.png"
+    page.screenshot(path=str(path))
+    import imageio.v3 as iio
+
+    shot = iio.imread(path)
+    assert shot.shape[:2] == (900, 1280) and shot.std() > 10
