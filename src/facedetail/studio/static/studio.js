@@ -132,28 +132,38 @@ async function send() {
       setStatus("error: " + msg, true);
     } else {
       const meta = JSON.parse(res.headers.get("X-Studio") || "{}");
-      const bitmap = await createImageBitmap(await res.blob());
-      draw(bitmap, meta);
-      const drawT = performance.now();
-      S.sentKey = key;
-      S.drawnSeq = req.seq;
-      S.renders += 1;
-      S.stats.push({
-        seq: req.seq,
-        latency: drawT - req.moveT,
-        roundTrip: drawT - req.sendT,
-        server: meta.ms,
-        behind: S.seq - req.seq + (S.dirty ? 1 : 0),
-      });
-      if (S.stats.length > 5000) S.stats.shift();
-      setStatus(`${meta.mode}${meta.compare ? " | " + meta.compare : ""}: ${meta.ms} ms server, ` +
-        `${Math.round(drawT - req.sendT)} ms round trip`);
+      const blob = await res.blob();
+      // The server is free again: send the newest points now, decode and draw meanwhile.
+      S.inFlight = null;
+      if (S.dirty) send();
+      const bitmap = await createImageBitmap(blob);
+      if (req.seq > S.drawnSeq) {
+        draw(bitmap, meta);
+        const drawT = performance.now();
+        S.sentKey = key;
+        S.drawnSeq = req.seq;
+        S.renders += 1;
+        S.stats.push({
+          seq: req.seq,
+          latency: drawT - req.moveT,
+          roundTrip: drawT - req.sendT,
+          server: meta.ms,
+          behind: S.seq - req.seq, // requests sent after this one when it is drawn
+          waiting: S.dirty, // newer points not sent yet
+        });
+        if (S.stats.length > 5000) S.stats.shift();
+        setStatus(`${meta.mode}${meta.compare ? " | " + meta.compare : ""}: ${meta.ms} ms server, ` +
+          `${Math.round(drawT - req.sendT)} ms round trip`);
+      }
+      bitmap.close();
+      settleIdle();
+      return;
     }
   } catch (err) {
     S.errors.push(String(err));
     setStatus("network error: " + err, true);
   } finally {
-    S.inFlight = null;
+    if (S.inFlight === req) S.inFlight = null;
   }
   if (S.dirty) send();
   else settleIdle();
