@@ -24,6 +24,7 @@ from studio_helpers import (
     chromium_path,
     decode,
     drag,
+    free_port,
     launch,
     part_boxes,
     resident_mb,
@@ -530,3 +531,47 @@ def test_screenshot(page, tmp_path):
 
     shot = iio.imread(path)
     assert shot.shape[:2] == (900, 1280) and shot.std() > 10
+
+
+def test_serve_runs_until_interrupted_and_leaves_no_video_behind(model, tmp_path):
+    """``serve`` in a child process: it prints the URL and serves; SIGINT (Ctrl-C) while a long
+    render is running stops it, and the studio's folder (finished and partial mp4) is gone."""
+    import signal
+
+    path = tmp_path / "m.fdm"
+    save_model(model, path)
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    port = free_port()
+    src = str(Path(__import__("facedetail").__file__).parents[1])
+    env = {**os.environ, "PYTHONPATH": src, "TMPDIR": str(scratch)}
+    code = f"from facedetail.studio import serve; serve({str(path)!r}, port={port})"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    try:
+        line = proc.stdout.readline().decode()
+        assert f"http://127.0.0.1:{port}/" in line, line + proc.stderr.read().decode()
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                assert httpx.get(url + "/api/model", timeout=5).status_code == 200
+                break
+            except httpx.TransportError:
+                assert time.monotonic() < deadline
+                time.sleep(0.1)
+        pts = np.asarray(model.points[0], dtype=float).tolist()
+        doc = {"keyframes": [{"points": pts, "duration": 10.0}] * 6}
+        job = httpx.post(url + "/api/video", json=doc, timeout=30).json()
+        while httpx.get(f"{url}/api/video/{job['id']}", timeout=30).json()["done"] < 3:
+            assert time.monotonic() < deadline + 60
+            time.sleep(0.1)
+        assert list(scratch.glob("*/*.part.mp4"))  # a partial video is being written
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert not list(scratch.iterdir())
