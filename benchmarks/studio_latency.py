@@ -69,6 +69,50 @@ def drag_continuously(page, index: int, seconds: float) -> dict:
     }
 
 
+def drag_by(page, index: int, dx: float, dy: float, shift: bool = False) -> None:
+    box = page.locator("#points circle").nth(index).bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    if shift:
+        page.keyboard.down("Shift")
+    page.mouse.move(x, y)
+    page.mouse.down()
+    for k in range(1, 11):
+        page.mouse.move(x + dx * k / 10, y + dy * k / 10)
+    page.mouse.up()
+    if shift:
+        page.keyboard.up("Shift")
+    page.evaluate("studio.idle()")
+
+
+def make_expressions(page, neutral: np.ndarray, out: Path) -> dict:
+    """A smile, a frown and a wink made with the mouse and exported (PNG + JSON), timed."""
+    out.mkdir(parents=True, exist_ok=True)
+    lid = float(neutral[41, 1] - neutral[37, 1])
+    recipes = {
+        "smile": [(48, -10, -14), (54, 10, -14)],
+        "frown": [(48, 0, 8), (54, 0, 8), (21, 4, 7), (22, -4, 7)],
+        "wink": [(37, 0, lid), (38, 0, lid)],
+    }
+    times = {}
+    t_all = time.perf_counter()
+    for name, moves in recipes.items():
+        t0 = time.perf_counter()
+        page.click("#reset")
+        page.evaluate("studio.idle()")
+        for index, dx, dy in moves:
+            drag_by(page, index, dx, dy)
+        for button, suffix in (("#export-png", "png"), ("#export-json", "json")):
+            with page.expect_download() as dl:
+                page.click(button)
+            dl.value.save_as(out / f"{name}.{suffix}")
+        times[name] = round(time.perf_counter() - t0, 2)
+    return {
+        "seconds_each": times,
+        "seconds_total": round(time.perf_counter() - t_all, 2),
+        "exports": str(out),
+    }
+
+
 def _p(a, q) -> float:
     return round(float(np.percentile(a, q)), 1)
 
@@ -154,6 +198,7 @@ def main() -> None:
     ap.add_argument("--modes", default="auto,blend")
     ap.add_argument("--load", type=int, default=0, help="drag requests of the load test")
     ap.add_argument("--screenshot", help="save a screenshot of a smile (PNG)")
+    ap.add_argument("--expressions", help="folder: make, time and export a smile, frown, wink")
     args = ap.parse_args()
 
     model = load_model(args.model)
@@ -166,9 +211,12 @@ def main() -> None:
 
     with running(app) as url, sync_playwright() as p:
         browser = launch(p)
-        page = browser.new_page(viewport={"width": 1300, "height": 960})
+        page = browser.new_page(viewport={"width": 1300, "height": 960}, accept_downloads=True)
         page.goto(url + "/")
         page.wait_for_selector("body[data-ready='1']", timeout=120_000)
+        if args.expressions:
+            neutral = np.asarray(model.points[0], dtype=float)
+            result["expressions"] = make_expressions(page, neutral, Path(args.expressions))
         for mode in args.modes.split(","):
             page.select_option("#mode", mode)
             page.evaluate("studio.idle()")
@@ -181,14 +229,7 @@ def main() -> None:
             page.click("#reset")
             page.evaluate("studio.idle()")
             for index, dx, dy in ((48, -10, -14), (54, 10, -14)):  # a smile: corners up, out
-                box = page.locator("#points circle").nth(index).bounding_box()
-                x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-                page.mouse.move(x, y)
-                page.mouse.down()
-                for k in range(1, 11):
-                    page.mouse.move(x + dx * k / 10, y + dy * k / 10)
-                page.mouse.up()
-                page.evaluate("studio.idle()")
+                drag_by(page, index, dx, dy)
             page.mouse.move(5, 5)
             time.sleep(0.3)
             page.screenshot(path=args.screenshot)
