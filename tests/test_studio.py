@@ -43,7 +43,20 @@ from facedetail.studio.app import is_local, keyframe_points, point_groups
 from facedetail.synthesis import Synthesizer
 from facedetail.synthetic import synthetic_clip
 
-httpx = pytest.importorskip("httpx")
+
+def _need(module: str):
+    """Import a test dependency; in CI a missing one fails instead of skipping."""
+    try:
+        return __import__(module)
+    except ImportError:
+        if os.environ.get("CI"):
+            pytest.fail(f"{module} is not installed (pip install -e '.[test]')", pytrace=False)
+        pytest.skip(
+            f"the studio tests need {module} (pip install -e '.[test]')", allow_module_level=True
+        )
+
+
+httpx = _need("httpx")
 
 # JPEG (quality 90) against the exact image: mean and 99th-percentile absolute error, grey levels.
 JPEG_MEAN, JPEG_P99 = 2.0, 16
@@ -182,6 +195,25 @@ def test_an_older_waiting_request_of_a_client_is_dropped(model, server, client):
     assert results[4].status_code == 200
     assert {results[s].status_code for s in (1, 2, 3)} == {409}
     assert "superseded" in results[1].json()["error"]
+
+
+def test_an_internal_error_is_one_line_json_and_the_server_keeps_serving(model, server, client):
+    _, state = server
+
+    class Broken:
+        model = state.synth.model
+
+        def synthesize(self, points, mode):
+            raise RuntimeError("kernel exploded\nwith a second line")
+
+    real, state.synth = state.synth, Broken()
+    try:
+        r = client.post("/api/render", json=body(model))
+    finally:
+        state.synth = real
+    assert r.status_code == 500
+    assert r.json() == {"error": "internal error: RuntimeError: kernel exploded"}
+    assert client.post("/api/render", json=body(model)).status_code == 200
 
 
 def test_model_info_lists_points_groups_regions_and_prototypes(model, client):
@@ -355,8 +387,10 @@ def browser():
         if os.environ.get("CI"):
             pytest.fail("chromium is not installed (apt-get install -y chromium); CI needs it")
         pytest.skip("browser tests need Debian's chromium: apt-get install -y chromium")
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
+    _need("playwright")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
         b = launch(p)
         yield b
         b.close()

@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import ipaddress
 import json
+import logging
 import shutil
 import socket
 import sys
@@ -72,6 +73,7 @@ POINT_GROUPS: dict[str, dict[str, tuple[int, ...]]] = {
 }
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+_log = logging.getLogger("facedetail.studio")
 FPS = 30
 
 
@@ -244,7 +246,8 @@ def _encode(image: np.ndarray, fmt: str, quality: int) -> bytes:
 
 
 class _BodyLimit:
-    """ASGI middleware: refuse bodies over ``limit`` bytes (413), declared or streamed."""
+    """ASGI middleware: refuse bodies over ``limit`` bytes (413), declared or streamed, and
+    answer any unexpected error as a one-line JSON 500."""
 
     def __init__(self, app, limit: int) -> None:
         self.app, self.limit = app, limit
@@ -285,6 +288,13 @@ class _BodyLimit:
         except _TooLarge:
             if not started:
                 await _json_error(send, 413, f"request body over the limit of {self.limit} bytes")
+        except Exception as exc:
+            # Answered here, not by Starlette's error middleware: that one re-raises, and the
+            # server then drops the client's keep-alive connection.  The log keeps the trace.
+            _log.error("studio: %s %s failed", scope.get("method"), scope.get("path"), exc_info=exc)
+            if not started:
+                line = f"internal error: {type(exc).__name__}: {exc}".splitlines()[0]
+                await _json_error(send, 500, line)
 
 
 class _TooLarge(StarletteHTTPException):
@@ -561,7 +571,7 @@ def create_app(
         return error(exc.status_code, exc.detail)
 
     @app.exception_handler(Exception)
-    async def _crash(_request, exc: Exception):  # the server keeps serving; no traceback
+    async def _crash(_request, exc: Exception):  # fallback; _BodyLimit answers errors first
         return error(500, f"internal error: {type(exc).__name__}: {exc}".splitlines()[0])
 
     @app.get("/")
