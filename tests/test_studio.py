@@ -286,17 +286,22 @@ def test_keyframes_render_to_an_mp4(model, client, tmp_path):
     assert len(open_source(tmp_path / "v.mp4")) == 9
 
 
-def test_closing_the_studio_cancels_a_render_and_leaves_no_file(model, synth, tmp_path):
+def test_drags_are_served_during_a_render_and_closing_cancels_it(model, synth, tmp_path):
+    """A render runs on its own synthesizer, outside the drags' lock: a drag is answered while
+    the video is still rendering.  Closing the studio cancels it and removes every file."""
     work = tmp_path / "work"
     app = create_app(model, synth, workdir=work)
     state = app.state.studio
     many = np.repeat(np.asarray(model.points[:1], dtype=float), 600, axis=0)
-    job = state.start_video(many, "auto")
-    deadline = time.monotonic() + 60
-    while job.done < 2 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert job.done >= 2 and list(work.glob("*.part.mp4"))  # a partial file exists mid-render
-    state.close()
+    with running(app) as url:
+        job = state.start_video(many, "auto")
+        deadline = time.monotonic() + 60
+        while job.done < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert job.done >= 2 and list(work.glob("*.part.mp4"))  # a partial file mid-render
+        r = httpx.post(url + "/api/render", json=body(model), timeout=60)
+        assert r.status_code == 200 and job.state == "rendering" and job.done < job.total
+        state.close()
     assert job.state == "cancelled" and not work.exists()
 
 

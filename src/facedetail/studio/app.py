@@ -349,6 +349,8 @@ class StudioState:
         self.latest: OrderedDict[str, int] = OrderedDict()
         self.latest_guard = threading.Lock()
         self.jobs: OrderedDict[str, _VideoJob] = OrderedDict()
+        self._video_synth: Synthesizer | None = None
+        self._video_guard = threading.Lock()
         self.counts = {"rendered": 0, "stale": 0, "rejected": 0}
         self.groups = point_groups(model)
         self.region_names = _region_names(model, self.groups)
@@ -447,25 +449,19 @@ class StudioState:
         job = _VideoJob(job_id, len(points), self.workdir / f"studio-{job_id}.mp4")
         self.jobs[job_id] = job
 
-        def frames():
-            it = animation_frames(self.synth, points, mode)
-            while True:
+        def frames(synth):
+            # Not under the drag lock: the temporal weight solve before the first frame takes
+            # seconds (23 s for 300 frames of man-mouth), and drags must not wait for it.
+            for frame in animation_frames(synth, points, mode):
                 if job.cancel.is_set():
                     raise _Cancelled
-                with self.lock:
-                    try:
-                        frame = next(it)
-                    except StopIteration:
-                        return
                 job.state = "rendering"
                 job.done += 1
                 yield frame
 
         def run():
             try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", ClampWarning)
-                    write_video(job.path, frames(), FPS)
+                write_video(job.path, frames(self.video_synth()), FPS)
                 job.state = "done"
             except _Cancelled:
                 job.state = "cancelled"
@@ -476,6 +472,14 @@ class StudioState:
         job.thread = threading.Thread(target=run, name=f"studio-video-{job_id}", daemon=True)
         job.thread.start()
         return job
+
+    def video_synth(self) -> Synthesizer:
+        """A second synthesizer for video renders, built on first use (it shares the model's
+        arrays; its own caches make it independent of the drags' synthesizer and lock)."""
+        with self._video_guard:
+            if self._video_synth is None:
+                self._video_synth = Synthesizer(self.model)
+            return self._video_synth
 
     def close(self) -> None:
         """Cancel renders and remove every file the studio wrote (partial or not)."""

@@ -455,7 +455,7 @@ function listKeyframes() {
   ol.innerHTML = "";
   S.keyframes.forEach((k, i) => {
     const li = document.createElement("li");
-    li.textContent = `${k.duration.toFixed(1)} s, ${k.mode}`;
+    li.textContent = `${k.duration.toFixed(1)} s`;
     const rm = document.createElement("button");
     rm.textContent = "×";
     rm.title = "remove";
