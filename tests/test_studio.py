@@ -529,7 +529,7 @@ def test_prototype_click_intensity_regions_clamp_and_keyframes(model, page):
     page.evaluate("studio.idle()")
     p3 = np.asarray(model.points[3], dtype=float)
     expected = apply_affine(model.pose_similarity(p3), p3)  # in the neutral's head position
-    assert np.allclose(page.evaluate("studio.base"), expected, atol=1e-3)
+    assert np.allclose(page.evaluate("studio.base"), expected)
     proto_img = canvas_image(page)
     page.fill("#intensity", "0")  # 0 %: every displacement from the neutral scaled away
     page.evaluate("studio.idle()")
@@ -614,3 +614,28 @@ def test_serve_runs_until_interrupted_and_leaves_no_video_behind(model, tmp_path
             proc.kill()
             proc.wait()
     assert not list(scratch.iterdir())
+
+
+def test_shift_drag_moves_the_group_and_the_mix_slider_blends_prototypes(model, page):
+    neutral = np.asarray(model.points[0], dtype=float)
+    box = page.locator("#points circle").nth(51).bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.keyboard.down("Shift")
+    page.mouse.move(x, y)
+    page.mouse.down()
+    for k in range(1, 6):
+        page.mouse.move(x, y + 2 * k)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    page.evaluate("studio.idle()")
+    base = np.array(page.evaluate("studio.base"))
+    moved = base - neutral
+    assert np.allclose(moved[48:68], [0, 10], atol=1.0)  # the whole mouth, 10 px down
+    assert np.allclose(moved[:48], 0)  # nothing else
+    page.click("#reset")
+    page.select_option("#mix-a", "1")
+    page.select_option("#mix-b", "2")
+    page.fill("#mix", "25")
+    page.evaluate("studio.idle()")
+    protos = np.array(page.evaluate("studio.info.prototypes.map(p => p.points)"))
+    assert np.allclose(page.evaluate("studio.base"), 0.75 * protos[1] + 0.25 * protos[2])

@@ -602,9 +602,9 @@ def create_app(
             "region_names": state.region_names,
             "groups": state.groups,
             "modes": list(MODES),
-            "neutral": np.asarray(m.points[0], dtype=float).round(3).tolist(),
+            "neutral": np.asarray(m.points[0], dtype=float).tolist(),
             "prototypes": [
-                {"name": str(name), "points": p.round(3).tolist()}
+                {"name": str(name), "points": p.tolist()}
                 for name, p in zip(m.prototype_names, state.prototype_points, strict=True)
             ],
             "bounds": [round(v, 1) for v in state.bounds],
