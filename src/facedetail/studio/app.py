@@ -57,20 +57,12 @@ from ..io import write_video
 from ..model_file import load_model
 from ..synthesis import MODES, Synthesizer
 
-__all__ = ["POINT_GROUPS", "StudioLimits", "create_app", "serve"]
+__all__ = ["DRAG_GROUPS", "StudioLimits", "create_app", "serve"]
 
 STATIC = Path(__file__).with_name("static")
 
-#: Named point groups of the dlib68 scheme (what shift-drag and the group selector move).
-POINT_GROUPS: dict[str, dict[str, tuple[int, ...]]] = {
-    "dlib68": {
-        "jaw": tuple(range(0, 17)),
-        "brows": tuple(range(17, 27)),
-        "nose": tuple(range(27, 36)),
-        "eyes": tuple(range(36, 48)),
-        "mouth": tuple(range(48, 68)),
-    }
-}
+#: The scheme's groups the page offers to drag together (the coarse ones, not their halves).
+DRAG_GROUPS = ("jaw", "brows", "nose", "eyes", "mouth")
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 _log = logging.getLogger("facedetail.studio")
@@ -148,11 +140,10 @@ class VideoRequest(_Strict):
 
 
 def point_groups(model) -> dict[str, list[int]]:
-    """Named groups of the model's scheme; a scheme without names has one group of all points."""
-    groups = POINT_GROUPS.get(model.scheme.name)
-    if groups is None or max(max(g) for g in groups.values()) >= model.scheme.n_points:
-        return {"all": list(range(model.scheme.n_points))}
-    return {k: list(v) for k, v in groups.items()}
+    """The scheme's named drag groups; a scheme without names has one group of all points."""
+    groups = model.scheme.groups
+    chosen = {g: list(groups[g]) for g in DRAG_GROUPS if g in groups}
+    return chosen or {"all": list(range(model.scheme.n_points))}
 
 
 def synthesize_checked(synth: Synthesizer, points: np.ndarray, mode: str):
