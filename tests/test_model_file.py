@@ -277,6 +277,7 @@ def _set(key, value):
         (_set("scheme", {"name": "dlib68", "n_points": 67, "stable": [1, 2]}), r"expected 68"),
         (_set("scheme", {"name": "blob", "n_points": 68, "stable": [1, 2]}), r"scheme name 'blob'"),
         (_set("scheme", {"name": "dlib68", "n_points": 68, "stable": [1, 99]}), r"stable must"),
+        (_set("scheme", {"name": "dlib68", "n_points": 68, "stable": [5, 5, 5]}), r"2 distinct"),
         (_set("scheme", {"name": "markers", "n_points": True, "stable": [0, 1]}), r"n_points is"),
         (lambda m: m["config"].update(grid=200), r"meta config: --grid must be an integer in"),
         (lambda m: m["config"].update(k1=float("nan")), r"meta config: --k1 must be a finite"),
@@ -386,3 +387,20 @@ def test_a_member_shorter_than_its_header_says_is_refused(tiny_file, tmp_path):
             zout.writestr(item.filename, data[:-8] if item.filename == "sigma.npy" else data)
     with pytest.raises(InputError, match=r"sigma holds \d+ data bytes, its header declares"):
         load_model(path)
+
+
+def test_a_markers_model_with_repeated_stable_points_loads(tmp_path):
+    # The checks are not dlib-only: 38 of the synthetic points as markers, one stable
+    # index given twice (scheme_for keeps repeats), Delaunay segments.
+    frames, points, _ = synthetic_clip(16, 128, seed=0)
+    idx = list(range(0, 16, 2))
+    subset = [*range(0, 68, 2), 33, 35, 39, 45]
+    scheme = scheme_for(len(subset), stable=(17, 17, 18, 19, 20))
+    config = BuildConfig(grid=16, levels=2, max_regions=4)
+    model = build_actor_model(
+        [frames[i] for i in idx], points[idx][:, subset], scheme, config, frame_indices=idx
+    )
+    save_model(model, tmp_path / "markers.fdm")
+    back = load_model(tmp_path / "markers.fdm")
+    assert back.scheme == scheme and back.scheme.name == "markers"
+    np.testing.assert_array_equal(back.segments, model.segments)

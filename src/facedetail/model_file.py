@@ -457,9 +457,9 @@ def _check_scheme(name: str, scheme: dict) -> PointScheme:
         raise InputError(f"{name}: meta scheme dlib68 has {n_points} points, expected 68")
     if (
         not isinstance(stable, list)
-        or len(stable) < 2
+        or len(stable) > MAX_POINTS
         or not all(_is_int(i) and 0 <= i < n_points for i in stable)
-        or len(set(stable)) != len(stable)
+        or len(set(stable)) < 2  # a repeat is harmless (scheme_for keeps it), one point is not
     ):
         raise InputError(
             f"{name}: meta scheme stable must list at least 2 distinct point indices "
