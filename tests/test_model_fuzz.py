@@ -3,10 +3,11 @@
 A seeded generator makes :data:`N_CASES` mutants of a tiny synthetic model
 (truncated or flipped bytes, wrong shapes and dtypes, out-of-range labels and
 indices, NaN and infinities, deleted entries, meta edits, swapped arrays,
-rescaled values).  Worker subprocesses load each one and, if it loads,
-synthesize a frame from the model's own prototype points in two modes: a
-segfault or abort in a compiled kernel then fails this test naming the
-mutant, instead of killing pytest.
+rescaled values, ``.npy`` headers that declare other shapes, up to
+terabytes).  Worker subprocesses load each one and, if it loads, synthesize a
+frame from the model's own prototype points in two modes: a segfault or
+abort in a compiled kernel then fails this test naming the mutant, instead
+of killing pytest.
 """
 
 from __future__ import annotations
@@ -221,6 +222,30 @@ def _npz_bytes(entries: dict, meta: dict | None) -> bytes:
     return buf.getvalue()
 
 
+def _lying_header(rng, data: bytes) -> tuple[bytes, str]:
+    """One member's ``.npy`` header rewritten to declare another shape (up to terabytes)."""
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(data)) as zin, zipfile.ZipFile(out, "w") as zout:
+        names = zin.namelist()
+        victim = names[int(rng.integers(len(names)))]
+        for member in names:
+            payload = zin.read(member)
+            if member == victim:
+                fh = io.BytesIO(payload)
+                np.lib.format.read_magic(fh)
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                body = payload[fh.tell() :]
+                shape = list(shape) or [1]
+                axis = int(rng.integers(len(shape)))
+                shape[axis] = int(shape[axis] * rng.choice([0, 2, 1000, 10**6, 10**9]))
+                head = io.BytesIO()
+                header = {"descr": np.lib.format.dtype_to_descr(dtype), "shape": tuple(shape)}
+                np.lib.format.write_array_header_1_0(head, {**header, "fortran_order": fortran})
+                payload = head.getvalue() + body
+            zout.writestr(member, payload)
+    return out.getvalue(), f"{victim} declares {tuple(shape)}"
+
+
 def make_mutants(base: Path, folder: Path, n: int, seed: int) -> dict[str, str]:
     """Write ``n`` mutants of ``base`` into ``folder``; returns path -> what was done."""
     rng = np.random.default_rng(seed)
@@ -239,6 +264,7 @@ def make_mutants(base: Path, folder: Path, n: int, seed: int) -> dict[str, str]:
         "swap",
         "values",
         "values",
+        "header",
     )
     done = {}
     for i in range(n):
@@ -256,9 +282,11 @@ def make_mutants(base: Path, folder: Path, n: int, seed: int) -> dict[str, str]:
             meta = json.loads(entries["meta"].tobytes().decode())
             if kind == "meta":
                 what = _meta_mutation(rng, meta)
-            else:
+            elif kind != "header":
                 what = _array_mutation(rng, entries, kind)
             data = _npz_bytes(entries, meta)
+            if kind == "header":
+                data, what = _lying_header(rng, data)
         path = folder / f"m{i:03d}-{kind}.fdm"
         path.write_bytes(data)
         done[str(path)] = f"{kind}: {what}"
