@@ -545,19 +545,16 @@ def _check_headers(name: str, headers: dict, dims: dict[str, int]) -> None:
         rule = _RULES[entry]
         if dtype.hasobject or not _KIND_OK[rule.kind](dtype):
             raise InputError(f"{name}: {entry} is of dtype {dtype}, expected {rule.kind}")
+        same_axes = len(shape) == len(rule.shape)
         for sym, size in zip(rule.shape, shape, strict=False):
-            if isinstance(sym, str) and sym not in dims and 1 <= size <= _FREE_MAX[sym](dims):
+            free = isinstance(sym, str) and sym not in dims
+            if same_axes and free and 1 <= size <= _FREE_MAX[sym](dims):
                 dims[sym] = size
         expected = tuple(_expected_size(s, dims) for s in rule.shape)
         if shape != expected:
-            why = sorted(
-                {
-                    _WHY[s]
-                    for s, got, want in zip(rule.shape, shape, expected, strict=False)
-                    if isinstance(s, str) and got != want
-                }
-            )
-            if len(shape) != len(expected) or not why:
+            pairs = zip(rule.shape, shape, expected, strict=False)
+            why = sorted({_WHY.get(s, "fixed by the format") for s, g, w in pairs if g != w})
+            if not same_axes:
                 why = ["number of axes"]
             raise InputError(
                 f"{name}: {entry} has shape {shape}, expected {_shape_text(expected)} "
