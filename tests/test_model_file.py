@@ -290,7 +290,7 @@ def _set(key, value):
         (lambda m: m["config"].update(speed=3), r"meta config has an unknown field 'speed'"),
         (_set("surprise", 1), r"meta has an unexpected field 'surprise'"),
         (_set("format", "other"), r"not a facedetail actor model"),
-        (_set("format_version", "1"), r"model format version 1, this facedetail"),
+        (_set("format_version", "1"), r"model format version '1', this facedetail"),
     ],
 )
 def test_a_defective_meta_field_is_refused(tiny_file, tmp_path, change, pattern):

@@ -138,13 +138,14 @@ class BuildConfig:
             value = getattr(self, name)
             if not isinstance(value, str) or value not in get_args(options):
                 raise InputError(
-                    f"{flag} must be one of {', '.join(get_args(options))}, got {value!r}"
+                    f"{flag} must be one of {', '.join(get_args(options))}, "
+                    f"got {self._shown(value)}"
                 )
         for name, flag in (("k1", "--k1"), ("k2", "--k2")):
             value = getattr(self, name)
             if not self._finite(value) or not value >= 0:
                 raise InputError(
-                    f"{flag} must be a finite number >= 0 (eq 5 weight), got {value!r}"
+                    f"{flag} must be a finite number >= 0 (eq 5 weight), got {self._shown(value)}"
                 )
         warp = self.warp
         if (
@@ -156,12 +157,12 @@ class BuildConfig:
         ):
             raise InputError(
                 "warp must be three finite numbers (a, b, p) with 0 < a <= 100, 0 < b <= 8, "
-                f"0 < p <= 4, got {warp!r}"
+                f"0 < p <= 4, got {self._shown(warp)}"
             )
         if not self._finite(self.margin) or not 0 <= self.margin <= 1:
             raise InputError(
                 f"margin must be a finite number in [0, 1] (of the face's size), "
-                f"got {self.margin!r}"
+                f"got {self._shown(self.margin)}"
             )
 
     def _check_int(self, name: str, flag: str, bounds: tuple[int, int], why: str) -> None:
@@ -169,7 +170,15 @@ class BuildConfig:
         lo, hi = bounds
         ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
         if not ok or not lo <= value <= hi:
-            raise InputError(f"{flag} must be an integer in {lo}..{hi} ({why}), got {value!r}")
+            raise InputError(
+                f"{flag} must be an integer in {lo}..{hi} ({why}), got {self._shown(value)}"
+            )
+
+    @staticmethod
+    def _shown(value: object) -> str:
+        """The value as given, for a message: one line, at most 60 characters."""
+        text = repr(value)
+        return text if len(text) <= 60 else text[:57] + "..."
 
     @staticmethod
     def _finite(value: object) -> bool:

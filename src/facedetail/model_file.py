@@ -278,9 +278,11 @@ def _members(name: str, zf: zipfile.ZipFile) -> dict[str, zipfile.ZipInfo]:
         entry = info.filename.removesuffix(".npy")
         if entry == info.filename or entry in members:
             why = "twice" if entry in members else "(not a numpy array)"
-            raise InputError(f"{name}: unexpected entry {info.filename!r} in the archive {why}")
+            raise InputError(
+                f"{name}: unexpected entry {_short(info.filename)} in the archive {why}"
+            )
         if info.flag_bits & 0x1:
-            raise InputError(f"{name}: entry {entry} is encrypted")
+            raise InputError(f"{name}: entry {_short(entry)} is encrypted")
         members[entry] = info
         total += info.file_size
     if "meta" not in members:
@@ -346,7 +348,7 @@ def _read_meta(name: str, zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> dict:
     raw = _read_data(name, zf, info, shape, fortran, dtype, offset)
     try:
         meta = json.loads(raw.tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # bad UTF-8 or JSON, a 5000-digit number
         reason = str(exc) if not isinstance(exc, RecursionError) else "nested too deeply"
         raise InputError(f"{name}: meta is not UTF-8 JSON ({reason})") from None
     if not isinstance(meta, dict):
@@ -363,7 +365,7 @@ def _check_entries(name: str, members: dict[str, zipfile.ZipInfo]) -> None:
         raise InputError(f"{name}: model file is incomplete: no {', '.join(missing)} entry")
     unknown = sorted(set(members) - set(_RULES))
     if unknown:
-        raise InputError(f"{name}: unexpected entry {unknown[0]!r} in the model file")
+        raise InputError(f"{name}: unexpected entry {_short(unknown[0])} in the model file")
 
 
 # ------------------------------------------------------------------------ meta
@@ -378,6 +380,12 @@ class _Meta:
     box: tuple[int, int, int, int]
 
 
+def _short(value: object, limit: int = 60) -> str:
+    """``repr`` for a message: one line (repr escapes newlines), at most ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _is_int(value: object) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
@@ -390,12 +398,12 @@ def _check_meta(name: str, meta: dict) -> _Meta:
     """Format and version first (the clearest message for foreign files), then every field."""
     if meta.get("format") != _FORMAT:
         raise InputError(
-            f"{name}: not a facedetail actor model (meta format {meta.get('format')!r})"
+            f"{name}: not a facedetail actor model (meta format {_short(meta.get('format'))})"
         )
     version = meta.get("format_version")
     if version != FORMAT_VERSION or not _is_int(version):
         raise InputError(
-            f"{name}: model format version {version}, this facedetail "
+            f"{name}: model format version {_short(version)}, this facedetail "
             f"({__version__}) reads version {FORMAT_VERSION}; rebuild the model"
         )
     missing = [k for k in _META_TYPES if k not in meta]
@@ -410,14 +418,16 @@ def _check_meta(name: str, meta: dict) -> _Meta:
             )
     unknown = sorted(set(meta) - set(_META_TYPES))
     if unknown:
-        raise InputError(f"{name}: meta has an unexpected field {unknown[0]!r}")
+        raise InputError(f"{name}: meta has an unexpected field {_short(unknown[0])}")
     config = _check_config(name, meta["config"])
     scheme = _check_scheme(name, meta["scheme"])
     n = _check_prototype_lists(name, meta["prototype_names"], meta["prototype_frames"])
     frame_size, box = _check_geometry(name, meta["frame_size"], meta["box"])
     for key, value in meta["timings"].items():
         if not _is_number(value):
-            raise InputError(f"{name}: meta timings {key!r} is {value!r}, expected a finite number")
+            raise InputError(
+                f"{name}: meta timings {_short(key)} is {_short(value)}, expected a finite number"
+            )
     return _Meta(config, scheme, n, frame_size, box)
 
 
@@ -426,7 +436,7 @@ def _check_config(name: str, cfg: dict) -> BuildConfig:
     missing = [k for k in expected if k not in cfg]
     unknown = sorted(set(cfg) - set(expected))
     if missing or unknown:
-        what = f"has no {missing[0]!r}" if missing else f"has an unknown field {unknown[0]!r}"
+        what = f"has no {missing[0]!r}" if missing else f"has an unknown field {_short(unknown[0])}"
         raise InputError(f"{name}: meta config {what}")
     cfg = dict(cfg)
     if isinstance(cfg["warp"], list):
@@ -447,11 +457,12 @@ def _check_scheme(name: str, scheme: dict) -> PointScheme:
     kind, n_points, stable = scheme["name"], scheme["n_points"], scheme["stable"]
     if kind not in _SCHEMES:
         raise InputError(
-            f"{name}: meta scheme name {kind!r}, expected one of {', '.join(_SCHEMES)}"
+            f"{name}: meta scheme name {_short(kind)}, expected one of {', '.join(_SCHEMES)}"
         )
     if not _is_int(n_points) or not 3 <= n_points <= MAX_POINTS:
         raise InputError(
-            f"{name}: meta scheme n_points is {n_points!r}, expected an integer in 3..{MAX_POINTS}"
+            f"{name}: meta scheme n_points is {_short(n_points)}, "
+            f"expected an integer in 3..{MAX_POINTS}"
         )
     if kind == "dlib68" and n_points != 68:
         raise InputError(f"{name}: meta scheme dlib68 has {n_points} points, expected 68")
@@ -463,7 +474,7 @@ def _check_scheme(name: str, scheme: dict) -> PointScheme:
     ):
         raise InputError(
             f"{name}: meta scheme stable must list at least 2 distinct point indices "
-            f"in 0..{n_points - 1}, got {str(stable)[:80]}"
+            f"in 0..{n_points - 1}, got {_short(stable)}"
         )
     return PointScheme(kind, n_points, tuple(stable))
 
@@ -488,11 +499,11 @@ def _check_geometry(
 ) -> tuple[tuple[int, int], tuple[int, int, int, int]]:
     if len(frame_size) != 2 or not all(_is_int(s) and 1 <= s <= MAX_FRAME_SIDE for s in frame_size):
         raise InputError(
-            f"{name}: meta frame_size is {str(frame_size)[:60]}, expected [height, width] "
+            f"{name}: meta frame_size is {_short(frame_size)}, expected [height, width] "
             f"in 1..{MAX_FRAME_SIDE}"
         )
     if len(box) != 4 or not all(_is_int(v) for v in box):
-        raise InputError(f"{name}: meta box is {str(box)[:60]}, expected [x, y, width, height]")
+        raise InputError(f"{name}: meta box is {_short(box)}, expected [x, y, width, height]")
     (fh, fw), (x0, y0, w, h) = frame_size, box
     if x0 < 0 or y0 < 0 or w < 1 or h < 1 or x0 + w > fw or y0 + h > fh:
         raise InputError(
