@@ -15,6 +15,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -214,36 +215,46 @@ def _meta_mutation(rng, meta: dict) -> str:
     return f"{'.'.join(path)}={target[key]!r}"[:60]
 
 
+_EPOCH = (1980, 1, 1, 0, 0, 0)  # fixed member dates: the same seed gives the same bytes
+
+
+def _zip_bytes(members: dict[str, bytes]) -> bytes:
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as zf:
+        for member, payload in members.items():
+            zf.writestr(zipfile.ZipInfo(member, date_time=_EPOCH), payload)
+    return out.getvalue()
+
+
 def _npz_bytes(entries: dict, meta: dict | None) -> bytes:
+    """What ``np.savez`` writes (pickle allowed: object arrays must be refused on load)."""
     if meta is not None:
         entries["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    buf = io.BytesIO()
-    np.savez(buf, **entries)  # allows pickle: object arrays must be refused on load
-    return buf.getvalue()
+    members = {}
+    for key, array in entries.items():
+        buf = io.BytesIO()
+        np.lib.format.write_array(buf, np.asanyarray(array), allow_pickle=True)
+        members[f"{key}.npy"] = buf.getvalue()
+    return _zip_bytes(members)
 
 
 def _lying_header(rng, data: bytes) -> tuple[bytes, str]:
     """One member's ``.npy`` header rewritten to declare another shape (up to terabytes)."""
-    out = io.BytesIO()
-    with zipfile.ZipFile(io.BytesIO(data)) as zin, zipfile.ZipFile(out, "w") as zout:
-        names = zin.namelist()
-        victim = names[int(rng.integers(len(names)))]
-        for member in names:
-            payload = zin.read(member)
-            if member == victim:
-                fh = io.BytesIO(payload)
-                np.lib.format.read_magic(fh)
-                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
-                body = payload[fh.tell() :]
-                shape = list(shape) or [1]
-                axis = int(rng.integers(len(shape)))
-                shape[axis] = int(shape[axis] * rng.choice([0, 2, 1000, 10**6, 10**9]))
-                head = io.BytesIO()
-                header = {"descr": np.lib.format.dtype_to_descr(dtype), "shape": tuple(shape)}
-                np.lib.format.write_array_header_1_0(head, {**header, "fortran_order": fortran})
-                payload = head.getvalue() + body
-            zout.writestr(member, payload)
-    return out.getvalue(), f"{victim} declares {tuple(shape)}"
+    with zipfile.ZipFile(io.BytesIO(data)) as zin:
+        members = {m: zin.read(m) for m in zin.namelist()}
+    victim = sorted(members)[int(rng.integers(len(members)))]
+    fh = io.BytesIO(members[victim])
+    np.lib.format.read_magic(fh)
+    shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+    body = members[victim][fh.tell() :]
+    shape = list(shape) or [1]
+    axis = int(rng.integers(len(shape)))
+    shape[axis] = int(shape[axis] * rng.choice([0, 2, 1000, 10**6, 10**9]))
+    head = io.BytesIO()
+    header = {"descr": np.lib.format.dtype_to_descr(dtype), "shape": tuple(shape)}
+    np.lib.format.write_array_header_1_0(head, {**header, "fortran_order": fortran})
+    members[victim] = head.getvalue() + body
+    return _zip_bytes(members), f"{victim} declares {tuple(shape)}"
 
 
 def make_mutants(base: Path, folder: Path, n: int, seed: int) -> dict[str, str]:
@@ -331,8 +342,11 @@ def _run_workers(paths: list[str]) -> tuple[list[dict], list[str]]:
 
 
 def test_every_mutant_loads_and_synthesizes_or_is_refused(base_file, tmp_path):
-    done = make_mutants(base_file, tmp_path, N_CASES, SEED)
-    results, failures = _run_workers(sorted(done))
+    try:  # the mutants are stored uncompressed (fast): about 400 MB, removed at the end
+        done = make_mutants(base_file, tmp_path, N_CASES, SEED)
+        results, failures = _run_workers(sorted(done))
+    finally:
+        shutil.rmtree(tmp_path, ignore_errors=True)
     escaped = [f"{done[r['path']]}: {r['message']}" for r in results if r["outcome"] == "escaped"]
     bad = [f"{done[r['path']]}: {r['message']}" for r in results if r["outcome"] == "bad"]
     assert not failures, failures
