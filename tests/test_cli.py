@@ -199,9 +199,9 @@ def test_prototypes_that_are_all_the_same(man_mouth_frames, tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv,pattern",
     [
-        (["--grid", "2"], "grid must be at least 4"),
-        (["--k1", "-1"], "k1 and k2 must not be negative"),
-        (["--max-regions", "1"], "max regions must be at least 2"),
+        (["--grid", "2"], "--grid must be an integer in 4..128"),
+        (["--k1", "-1"], "--k1 must be a finite number >= 0"),
+        (["--max-regions", "1"], "--max-regions must be an integer in 2..64"),
     ],
 )
 def test_bad_parameters(short_clip, tmp_path, capsys, argv, pattern):

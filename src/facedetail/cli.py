@@ -288,7 +288,7 @@ def _also_png(frames, folder: Path):
 def cmd_evaluate(args) -> int:
     from .actor import build_from_track
     from .evaluation import METRICS, EvaluationConfig, run_evaluation
-    from .io import open_source
+    from .io import atomic_dir, open_source
     from .report import write_report
     from .synthesis import Synthesizer
 
@@ -311,7 +311,11 @@ def cmd_evaluate(args) -> int:
         note,
         progress=_progress(args.quiet),
     )
-    written = write_report(out, result.report, result.per_frame, result.pictures)
+    with atomic_dir(out) as tmp:
+        written = [
+            out / p.name
+            for p in write_report(tmp, result.report, result.per_frame, result.pictures)
+        ]
     report, summary = result.report, result.report["modes"]
     print(
         f"{report['frames_evaluated']} held-out frames of {report['clip']}, "
@@ -415,9 +419,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as exc:
         print(f"facedetail: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("facedetail: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP as io.Terminated
+        print(f"facedetail: {exc or 'interrupted'}; nothing half-written left", file=sys.stderr)
+        return getattr(exc, "exit_code", 130)
     except Exception as exc:
         if os.environ.get("FACEDETAIL_DEBUG"):
             raise
