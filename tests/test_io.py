@@ -234,8 +234,12 @@ def test_a_folder_output_must_not_hold_an_input_or_foreign_files(tmp_path):
     out = tmp_path / "frames"
     out.mkdir()
     (out / "drive.mp4").write_bytes(b"v")
-    with pytest.raises(InputError, match=r"frames: holds the input .*drive.mp4"):
+    with pytest.raises(InputError, match=r"frames: holds .*drive.mp4; replacing the folder"):
         check_output(out, [out / "drive.mp4"], kind="dir")
+    with pytest.raises(InputError, match=r"frames: holds .*frames/new.mp4"):
+        check_output(out, [out / "new.mp4"], kind="dir")  # another output, not yet written
+    with pytest.raises(InputError, match=r"frames: holds .*frames"):
+        check_output(out, [out], kind="dir")
     with pytest.raises(InputError, match=r"frames: the folder exists and holds 1 entries"):
         check_output(out, [], kind="dir")
     (out / OUTPUT_MARKER).write_text("")

@@ -296,14 +296,19 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
         for _ in range(100):
-            tmp = _temp_name(final.parent, final, final.suffix)
-            try:
+            tmp = _temp_name(final.parent, final, final.suffix)  # named before it exists,
+            try:  # so that a signal right after the creation still finds it
                 fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
             except FileExistsError:
                 tmp = None
                 continue
+            except OSError:
+                tmp = None
+                raise
             os.close(fd)
             break
+        if tmp is None:
+            raise InputError(f"{target}: no free temporary name beside it")
         yield tmp
         os.replace(tmp, final)
         tmp = None
@@ -372,7 +377,12 @@ def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
             except FileExistsError:
                 tmp = None
                 continue
+            except OSError:
+                tmp = None
+                raise
             break
+        if tmp is None:
+            raise InputError(f"{target}: no free temporary name beside it")
         (tmp / OUTPUT_MARKER).write_text("written by facedetail: may be replaced by it\n")
         yield tmp
         with _deferred_signals():
@@ -423,8 +433,10 @@ def check_output(
     inputs : iterable of path or None
         Every file or folder the command reads (None entries are skipped).
         An output that is one of them (the same file by device and inode,
-        so also through symbolic and hard links) is refused; a folder
-        output must also not hold any of them.
+        so also through symbolic and hard links) is refused.  A folder
+        output must not hold any of them, existing or not: pass the
+        command's other outputs here too (a video written inside
+        ``--frames-dir`` would be lost when the folder is replaced).
     suffixes : sequence of str, optional
         Allowed suffixes (lower case, with the dot), e.g. ``(".fdm",)``.
     what : str
@@ -481,6 +493,13 @@ def check_output(
         if inp is None or not str(inp):
             continue
         inp = Path(inp)
+        if kind == "dir":  # also for inputs (or other outputs) that do not exist yet
+            real_out, real_in = os.path.realpath(final), os.path.realpath(inp)
+            if real_in == real_out or real_in.startswith(real_out.rstrip(os.sep) + os.sep):
+                raise InputError(
+                    f"{out}: holds {inp}; replacing the folder would destroy it: "
+                    f"choose another {what} folder"
+                )
         if not inp.exists():
             continue
         if final.exists() and os.path.samefile(final, inp):
@@ -488,13 +507,6 @@ def check_output(
                 f"{out}: is the input {inp} (the same file); writing it would destroy the "
                 f"input: choose another {what} name"
             )
-        if kind == "dir":
-            real_out, real_in = os.path.realpath(final), os.path.realpath(inp)
-            if real_in == real_out or real_in.startswith(real_out.rstrip(os.sep) + os.sep):
-                raise InputError(
-                    f"{out}: holds the input {inp}; replacing the folder would destroy it: "
-                    f"choose another {what} folder"
-                )
     if kind == "file":
         if final.is_dir():
             raise InputError(f"{out}: is a folder; the {what} must be a file name")
