@@ -249,7 +249,10 @@ def _write_error(exc: OSError, target: Path, tmp: Path | None = None) -> InputEr
     if name is not None and not isinstance(name, int):
         n = os.path.abspath(os.fsdecode(name))
         ours = [os.path.abspath(p) for p in (target, _final_location(target), tmp) if p]
-        if not any(n == p or p.startswith(n + os.sep) or n.startswith(p + os.sep) for p in ours):
+        beside = os.path.dirname(n) == os.path.dirname(ours[1]) and ".part" in n  # a temp
+        if not beside and not any(
+            n == p or p.startswith(n + os.sep) or n.startswith(p + os.sep) for p in ours
+        ):
             return None
     return InputError(f"{reason} writing {target}")
 
