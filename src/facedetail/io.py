@@ -1208,7 +1208,7 @@ def write_points(path: str | os.PathLike, track: Track) -> None:
         if suffix == ".json":
             doc: dict = {
                 "frames": frames.tolist(),
-                "fps": track.fps,
+                "fps": float(track.fps),
                 "points": np.round(track.points[rows], 3).tolist(),
             }
             if track.frame_size is not None:
