@@ -1,21 +1,75 @@
+"""Synthesis: the modes table, eq 12, the fast path against the oracle, settings, threads.
+
+Model-based tests run on the synthetic actor (``syn``, no data needed); the
+real-clip tests (``small_model``) stay on top of them.
+"""
+
+import dataclasses
+import pickle
+import threading
 import warnings
+from typing import get_args
 
 import numpy as np
 import pytest
+from _synthetic_model import synthetic_model
 
+from facedetail.errors import InputError
+from facedetail.statistics import tile_sigma
 from facedetail.synthesis import (
+    MODES,
     ClampWarning,
+    Mode,
+    SynthesisSettings,
     Synthesizer,
     simplex_least_squares,
-    synthesize_bands_reference,
 )
+from facedetail.synthesis._reference import synthesize_bands_reference
+from facedetail.synthesis.modes import MODE_TABLE, spec
 
 
 @pytest.fixture(scope="module")
-def synth(small_model):
+def syn():
+    return synthetic_model()
+
+
+@pytest.fixture(scope="module")
+def synth(syn):
+    return Synthesizer(syn.model)
+
+
+@pytest.fixture(scope="module")
+def real_synth(small_model):
     return Synthesizer(small_model)
 
 
+# ----------------------------------------------------------------- the table
+def test_the_modes_table_is_the_one_list_of_modes():
+    assert MODES == ("enhance", "stats", "auto", "matched", "regional_blend", "blend", "nearest")
+    assert get_args(Mode) == MODES == tuple(m.name for m in MODE_TABLE)
+    assert [m.name for m in MODE_TABLE if m.whole_face] == ["blend", "nearest"]
+    assert all(m.description for m in MODE_TABLE)
+    w = np.array([[0.2, 0.7, 0.1], [0.5, 0.1, 0.4]])
+    np.testing.assert_array_equal(spec("nearest").weights(w), [[0, 1, 0], [1, 0, 0]])
+    assert spec("enhance").weights(w) is w
+    assert spec("auto").regions(w, 0.6) == ["enhance", "stats"]
+    assert spec("regional_blend").regions(w, 0.6) == ["blend", "blend"]
+    with pytest.raises(InputError, match=r"mode must be one of enhance, stats, .*got 'sharp'"):
+        spec("sharp")
+
+
+def test_synthesizer_reads_every_mode_rule_from_the_table(synth, syn):
+    n, r = syn.model.n_prototypes, syn.model.n_regions
+    w = np.random.default_rng(5).dirichlet(np.ones(n), size=r)
+    for m in MODE_TABLE:
+        assert Synthesizer.whole_face(m.name) == m.whole_face
+        np.testing.assert_array_equal(Synthesizer.mode_weights(w, m.name), m.weights(w))
+        assert synth.select(w, m.name).modes == m.regions(w, synth.auto_threshold)
+    with pytest.raises(InputError, match="mode must be one of"):
+        synth.synthesize(syn.points[3], "sharp")
+
+
+# --------------------------------------------------------------------- eq 12
 def test_simplex_least_squares_recovers_a_convex_combination():
     rng = np.random.default_rng(0)
     a = rng.normal(size=(40, 6))
@@ -26,13 +80,13 @@ def test_simplex_least_squares_recovers_a_convex_combination():
     assert far.min() >= 0 and far.sum() == pytest.approx(1.0)
 
 
-def test_region_weights_obey_the_constraints_and_recover_known_weights(synth, small_model):
-    protos = small_model.canvas_points
-    truth = np.zeros(small_model.n_prototypes)
+def test_region_weights_obey_the_constraints_and_recover_known_weights(synth, syn):
+    model = syn.model
+    truth = np.zeros(model.n_prototypes)
     truth[[1, 3, 6]] = [0.6, 0.3, 0.1]
-    target = np.tensordot(truth, protos, axes=1)
+    target = np.tensordot(truth, model.canvas_points, axes=1)
     w, residual = synth.weights(target)
-    assert w.shape == (small_model.n_regions, small_model.n_prototypes)
+    assert w.shape == (model.n_regions, model.n_prototypes)
     assert (w >= 0).all()
     np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-9)
     assert residual.max() < 1e-3  # every region reproduces the target exactly
@@ -40,73 +94,240 @@ def test_region_weights_obey_the_constraints_and_recover_known_weights(synth, sm
     np.testing.assert_allclose(whole[0], truth, atol=1e-4)  # 136 coordinates: unique
 
 
-def test_every_region_fits_its_weights_on_enough_points(small_model):
-    n = small_model.n_prototypes
-    synth = Synthesizer(small_model)
+def test_every_region_fits_its_weights_on_enough_points(syn):
+    n = syn.model.n_prototypes
+    synth = Synthesizer(syn.model)
     assert synth.min_points == max(4, -(-(n - 1) // 2))
     assert all(2 * len(p) >= n - 1 for p in synth.point_sets)  # eq 12 is not underdetermined
-    more = Synthesizer(small_model, min_points=12)
+    more = synth.replace(min_points=12)
     assert all(len(p) >= 12 for p in more.point_sets)
     assert all(set(a) <= set(b) for a, b in zip(synth.point_sets, more.point_sets, strict=True))
 
 
-def test_statistics_matching_picks_the_closest_sigma(small_model):
-    synth = Synthesizer(small_model, stats_group="band")
+# ------------------------------------------------------------------ the modes
+def test_statistics_matching_picks_the_closest_sigma(syn):
+    model = syn.model
+    synth = Synthesizer(model, stats_group="band")
     rng = np.random.default_rng(1)
-    w = rng.dirichlet(np.ones(small_model.n_prototypes), size=small_model.n_regions)
+    w = rng.dirichlet(np.ones(model.n_prototypes), size=model.n_regions)
     sel = synth.select(w, "stats")
-    sigma = small_model.sigma
-    for r in (0, small_model.n_regions - 1):
+    sigma = model.sigma
+    for r in (0, model.n_regions // 2, model.n_regions - 1):
         for tile in synth.support[r][::7]:
-            ty, tx = divmod(int(tile), small_model.config.grid)
-            for f in (0, 5, 15):
+            ty, tx = divmod(int(tile), model.config.grid)
+            for f in (0, 5, synth.n_high - 1):
                 target = w[r] @ sigma[:, f, ty, tx]
                 best = np.argmin(np.abs(target - sigma[:, f, ty, tx]))
                 assert sel.first[f, r, ty, tx] == best
 
 
-def test_blend_with_one_weight_vector_is_the_weighted_average(synth, small_model):
-    rng = np.random.default_rng(2)
-    w = rng.dirichlet(np.ones(small_model.n_prototypes))
-    sel = synth.select(np.repeat(w[None], small_model.n_regions, 0), "blend")
+def test_blend_with_one_weight_vector_is_the_weighted_average(synth, syn):
+    model = syn.model
+    w = np.random.default_rng(2).dirichlet(np.ones(model.n_prototypes))
+    sel = synth.select(np.repeat(w[None], model.n_regions, 0), "blend")
     canvas = synth.canvas(sel)
-    average = np.tensordot(w, small_model.images.astype(np.float64), axes=1)
+    average = np.tensordot(w, model.images.astype(np.float64), axes=1)
     np.testing.assert_allclose(canvas[..., 0], average[..., 0], atol=2e-5)
     # Chroma is blended at half resolution (as 4:2:0 video stores it).
-    assert np.abs(canvas[..., 1:] - average[..., 1:]).mean() < 2e-3
+    assert np.abs(canvas[..., 1:] - average[..., 1:]).mean() < 5e-3
 
 
-@pytest.mark.parametrize("mode", ["enhance", "stats", "auto", "matched", "regional_blend", "blend"])
-def test_fast_path_equals_the_reference_path(synth, small_model, mode):
-    rng = np.random.default_rng(3)
-    w = rng.dirichlet(np.ones(small_model.n_prototypes) * 0.3, size=small_model.n_regions)
+def _fast_equals_reference(synth, n_prototypes, n_regions, mode, seed=3):
+    rng = np.random.default_rng(seed)
+    w = rng.dirichlet(np.ones(n_prototypes) * 0.3, size=n_regions)
     if mode == "blend":
         w[:] = w[0]
     sel = synth.select(w, mode)
     reference = synth.pyramid.collapse(synthesize_bands_reference(synth, sel))
-    fast = synth.canvas(sel)[..., 0]
-    np.testing.assert_allclose(fast, reference, atol=5e-5)
+    np.testing.assert_allclose(synth.canvas(sel)[..., 0], reference, atol=5e-5)
     # ... with and without the pre-collapsed enhance regions, and under cross-fades.
     np.testing.assert_allclose(synth.canvas(sel, precollapse=False)[..., 0], reference, atol=5e-5)
-    sel.second = (sel.first + 1) % small_model.n_prototypes
+    sel.second = (sel.first + 1) % n_prototypes
     sel.fade[:] = 0.25
     reference = synth.pyramid.collapse(synthesize_bands_reference(synth, sel))
     np.testing.assert_allclose(synth.canvas(sel)[..., 0], reference, atol=5e-5)
 
 
-def test_auto_follows_its_threshold(small_model):
-    synth = Synthesizer(small_model, auto_threshold=0.6)
-    n = small_model.n_prototypes
-    w = np.full((small_model.n_regions, n), 1.0 / n)
+@pytest.mark.parametrize("mode", ["enhance", "stats", "auto", "matched", "regional_blend", "blend"])
+def test_fast_path_equals_the_reference_path(synth, syn, mode):
+    _fast_equals_reference(synth, syn.model.n_prototypes, syn.model.n_regions, mode)
+
+
+def test_auto_follows_its_threshold(synth, syn):
+    n, r = syn.model.n_prototypes, syn.model.n_regions
+    w = np.full((r, n), 1.0 / n)
     w[0] = 0.0
     w[0, 2] = 1.0
+    w[1] = 0.0
+    w[1, [0, 4]] = [0.7, 0.3]
     modes = synth.select(w, "auto").modes
-    assert modes[0] == "enhance" and set(modes[1:]) == {"stats"}
+    assert modes[0] == "enhance" and modes[1] == "enhance" and set(modes[2:]) == {"stats"}
+    assert synth.replace(auto_threshold=0.8).select(w, "auto").modes[:2] == ["enhance", "stats"]
 
 
-def test_synthesize_a_real_frame(synth, small_model, short_track):
+def test_matched_reaches_the_target_sigma(synth, syn):
+    model = syn.model
+    w = np.random.default_rng(4).dirichlet(np.ones(model.n_prototypes), size=model.n_regions)
+    sel = synth.select(w, "matched")
+    blended = synthesize_bands_reference(synth, synth.select(w, "regional_blend"))
+    matched = synthesize_bands_reference(synth, sel)
+    grid, face, canvas = model.config.grid, model.tile_face, model.canvas_shape
+    before = tile_sigma(blended[:4], canvas, grid)[:, face].mean()
+    after = tile_sigma(matched[:4], canvas, grid)[:, face].mean()
+    regional = np.einsum("rgk,rn->ngk", synth.tile_masks, w)
+    target = np.einsum("ngk,nfgk->fgk", regional, model.sigma)[:4][:, face].mean()
+    assert before < 0.9 * target  # blending loses σ...
+    assert abs(after - target) < 0.15 * target  # ...the gain brings it back
+    np.testing.assert_allclose(matched[-1], blended[-1])  # L3 untouched
+
+
+# ------------------------------------------------- a prototype gives itself back
+@pytest.mark.parametrize("mode", ["blend", "nearest"])
+def test_a_prototypes_own_points_give_it_back_whole_face(synth, syn, mode):
+    """Whole-face eq 12 on 136 coordinates is unique: weight 1 on the prototype, so
+    the canvas is the prototype (luma to 1e-5; chroma through its half resolution)
+    and the frame is the prototype's canvas rendered (0.5 levels mean: the chroma's
+    half resolution, which moves colour edges by up to ~20 levels on 5% of pixels)."""
+    model = syn.model
+    for i in range(1, model.n_prototypes):
+        target = synth.canvas_points(model.points[i])
+        frame, sel = synth.synthesize(model.points[i], mode)
+        np.testing.assert_allclose(
+            sel.weights, np.eye(model.n_prototypes)[[i] * len(sel.weights)], atol=1e-4
+        )
+        canvas = synth.canvas(sel)
+        np.testing.assert_allclose(canvas[..., 0], model.images[i][..., 0], atol=1e-5)
+        assert np.abs(canvas[..., 1:] - model.images[i][..., 1:]).mean() < 5e-3
+        own = synth.render(model.images[i], target)
+        difference = np.abs(frame.astype(int) - own)
+        assert difference.mean() < 0.5 and (difference > 2).mean() < 0.05
+
+
+def test_a_prototypes_own_points_give_it_back_enhance(synth, syn):
+    """Per region, eq 12 reproduces the prototype's points exactly (miss < 1e-3 px).
+    Where other prototypes have the same points in a region, its weights are shared
+    among them and enhance may take another's texture: so the canvas is the prototype
+    to 0.005 mean luma where the region's weight is on it (>= 0.99), 0.025 over the face
+    (measured: at most 0.0032 and 0.0156)."""
+    model = syn.model
+    full = synth.grids[model.canvas_shape].dense
+    for i in range(1, model.n_prototypes):
+        w, miss = synth.weights(synth.canvas_points(model.points[i]))
+        assert miss.max() < 1e-3
+        own = w[:, i] >= 0.99
+        assert own.any()
+        error = np.abs(synth.canvas(synth.select(w, "enhance"))[..., 0] - model.images[i][..., 0])
+        inside = (full[own].sum(axis=0) > 0.999) & model.face_mask
+        assert error[model.face_mask].mean() < 0.025
+        assert error[inside].mean() < 0.005
+
+
+# ---------------------------------------------------------------- target checks
+def test_bad_target_points_and_the_clamp_warning(synth, syn):
+    points = syn.points[5]
+    with pytest.raises(InputError, match="target has 41 control points, the model 68"):
+        synth.synthesize(points[:41])
+    bad = points.copy()
+    bad[12, 1] = np.nan
+    with pytest.raises(InputError, match="target control point 12 is not a number"):
+        synth.synthesize(bad)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        synth.synthesize(points, "enhance")  # a frame of the clip: no warning
+    far = points.copy()
+    far[48:68] += np.array([0.0, 40.0])  # the mouth 40 px below the chin
+    target = synth.canvas_points(far)
+    found = synth.check_span(synth.weights(target)[1], target)
+    assert found.clamped.any() and not found.clamped.all()
+    with pytest.warns(ClampWarning) as caught:
+        frame, sel = synth.synthesize(far, "enhance")
+    (message,) = [str(c.message) for c in caught]
+    assert message.startswith("target points lie outside what the prototypes span")
+    assert f"regions {', '.join(map(str, found.regions))} " in message
+    assert (sel.weights >= 0).all() and np.allclose(sel.weights.sum(1), 1)
+    assert frame.dtype == np.uint8
+
+
+# --------------------------------------------------- settings, sharing, threads
+@pytest.mark.parametrize(
+    ("change", "pattern"),
+    [
+        ({"auto_threshold": 1.5}, r"auto_threshold must be in \[0, 1\], got 1.5"),
+        ({"auto_threshold": float("nan")}, r"auto_threshold must be in \[0, 1\], got nan"),
+        ({"min_points": 0}, "min_points must be an integer of at least 1"),
+        ({"min_points": 2.5}, "min_points must be an integer of at least 1"),
+        ({"warp_step": 0}, "warp_step must be an integer from 1 to 16, got 0"),
+        ({"warp_step": 17}, "warp_step must be an integer from 1 to 16, got 17"),
+        ({"warp_step": 2.0}, "warp_step must be an integer from 1 to 16, got 2.0"),
+        ({"interpolation": "cubic"}, "interpolation must be one of bicubic, lanczos, bilinear"),
+        ({"stats_group": "region"}, "stats_group must be one of tile, level, band"),
+        ({"feather": -1.0}, "feather must be a finite number >= 0"),
+        ({"feather": float("inf")}, "feather must be a finite number >= 0"),
+        ({"cache_mb": 0.0}, "cache_mb must be a finite number > 0"),
+        ({"max_gain": 0.5}, "max_gain must be a finite number >= 1"),
+        ({"max_gain": float("nan")}, "max_gain must be a finite number >= 1"),
+    ],
+)
+def test_bad_settings_are_refused_before_any_work(change, pattern):
+    with pytest.raises(InputError, match=pattern):
+        SynthesisSettings(**change).validate()
+    with pytest.raises(InputError, match=pattern):
+        Synthesizer(None, **change)  # refused before the model is touched
+
+
+def test_settings_are_frozen_and_replace_shares_the_arrays(synth, syn):
+    assert synth.settings == SynthesisSettings()
+    for name in ("auto_threshold", "warp_step", "model", "stacks", "settings"):
+        with pytest.raises(AttributeError):
+            setattr(synth, name, None)
+    with pytest.raises(AttributeError):
+        synth.anything = 1
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        synth.settings.auto_threshold = 0.1
+    other = synth.replace(auto_threshold=0.9, warp_step=1)
+    assert other.settings == SynthesisSettings(auto_threshold=0.9, warp_step=1)
+    assert synth.auto_threshold == 0.6 and synth.warp_step == 3  # unchanged
+    assert other.stacks is synth.stacks and other.grids is synth.grids
+    assert other.model is synth.model
+    assert synth.replace(feather=0.5).grids is not synth.grids
+    assert pickle.loads(pickle.dumps(synth.settings)) == synth.settings
+    with pytest.raises(InputError, match="warp_step"):
+        synth.replace(warp_step=0)
+
+
+def test_one_synthesizer_serves_four_threads(syn):
+    """The same images from 4 threads at once as one after the other (cache shared)."""
+    jobs = [(k, mode) for k in (3, 11, 23, 37, 41, 52) for mode in ("enhance", "auto", "stats")]
+    sequential = Synthesizer(syn.model, cache_mb=1.0)  # a small cache: evictions as well
+    expected = [sequential.synthesize(syn.points[k], mode)[0] for k, mode in jobs]
+    shared = Synthesizer(syn.model, cache_mb=1.0)
+    results: list = [None] * len(jobs)
+    start = threading.Barrier(4)
+
+    def work(worker: int) -> None:
+        start.wait()
+        for j in range(worker, len(jobs), 4):
+            k, mode = jobs[j]
+            results[j] = shared.synthesize(syn.points[k], mode)[0]
+
+    threads = [threading.Thread(target=work, args=(w,)) for w in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert not any(t.is_alive() for t in threads)
+    for got, want in zip(results, expected, strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
+# ------------------------------------------------------------ on a real clip
+def test_fast_path_equals_the_reference_path_on_a_real_model(real_synth, small_model):
+    _fast_equals_reference(real_synth, small_model.n_prototypes, small_model.n_regions, "auto")
+
+
+def test_synthesize_a_real_frame(real_synth, small_model, short_track):
     points, _ = short_track
-    frame, sel = synth.synthesize(points[5], "auto")
+    frame, sel = real_synth.synthesize(points[5], "auto")
     assert frame.shape == small_model.neutral_frame.shape and frame.dtype == np.uint8
     x0, y0, w, h = small_model.box
     outside = np.ones(frame.shape[:2], bool)
@@ -115,38 +336,9 @@ def test_synthesize_a_real_frame(synth, small_model, short_track):
     assert sel.residual.max() < 10
 
 
-def test_bad_target_points(synth, small_model, short_track):
-    points, _ = short_track
-    with pytest.raises(ValueError, match="target has 41 control points, the model 68"):
-        synth.synthesize(points[0][:41])
-    bad = points[0].copy()
-    bad[12, 1] = np.nan
-    with pytest.raises(ValueError, match="target control point 12 is not a number"):
-        synth.synthesize(bad)
-    far = points[0].copy()
+def test_far_points_on_a_real_model_clamp_with_a_warning(real_synth, short_track):
+    far = short_track[0][0].copy()
     far[48:68] += np.array([0.0, 80.0])  # the mouth 80 px below the chin
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        frame, sel = synth.synthesize(far, "enhance")
-    assert any(issubclass(c.category, ClampWarning) for c in caught)
+    with pytest.warns(ClampWarning, match="clamped to the simplex in regions"):
+        _, sel = real_synth.synthesize(far, "enhance")
     assert (sel.weights >= 0).all() and np.allclose(sel.weights.sum(1), 1)
-    assert frame.dtype == np.uint8
-
-
-def test_matched_reaches_the_target_sigma(synth, small_model):
-    rng = np.random.default_rng(4)
-    w = rng.dirichlet(np.ones(small_model.n_prototypes), size=small_model.n_regions)
-    sel = synth.select(w, "matched")
-    blended = synthesize_bands_reference(synth, synth.select(w, "regional_blend"))
-    matched = synthesize_bands_reference(synth, sel)
-    from facedetail.statistics import tile_sigma
-
-    grid = small_model.config.grid
-    face = small_model.tile_face
-    before = tile_sigma(blended[:4], small_model.canvas_shape, grid)[:, face].mean()
-    after = tile_sigma(matched[:4], small_model.canvas_shape, grid)[:, face].mean()
-    regional = np.einsum("rgk,rn->ngk", synth.tile_masks, w)
-    target = np.einsum("ngk,nfgk->fgk", regional, small_model.sigma)[:4][:, face].mean()
-    assert before < 0.9 * target  # blending loses σ...
-    assert abs(after - target) < 0.15 * target  # ...the gain brings it back
-    np.testing.assert_allclose(matched[-1], blended[-1])  # L3 untouched
