@@ -146,7 +146,12 @@ class Plan:
     first, second : ndarray of int, shape (T, Q, R, G, G)
         The held choices (the smallest integer type that holds the prototype
         count) and the ones they fade into.
-    fade : ndarray of float32, shape (T, Q, R, G, G)
+    fade_step : ndarray of int, shape (T, Q, R, G, G)
+        How far into its cross-fade every unit is (0 = not fading): the weight
+        of ``second`` is ``fade_step / (fade_frames + 1)`` (:meth:`fade`).
+        Kept as small integers, a quarter of the float weights' size.
+    fade_frames : int
+        Frames of a cross-fade (``min(fade, hold)``).
     residual : ndarray, shape (T, R)
         RMS miss (px) of every frame's blend of its control points.
     clamped : ndarray of bool, shape (T, R)
@@ -164,13 +169,19 @@ class Plan:
     group_of_band: np.ndarray
     first: np.ndarray
     second: np.ndarray
-    fade: np.ndarray
+    fade_step: np.ndarray
+    fade_frames: int
     residual: np.ndarray
     clamped: np.ndarray
 
     @property
     def n_frames(self) -> int:
         return len(self.targets)
+
+    def fade(self, t: int) -> np.ndarray:
+        """Frame ``t``'s weight of ``second`` (float32, as :func:`hold_choices` gives it)."""
+        step = self.fade_step[t]
+        return np.where(step > 0, step / (self.fade_frames + 1), 0.0).astype(np.float32)
 
     def selection(self, t: int) -> Selection:
         """Frame ``t``'s selection, as :meth:`Synthesizer.canvas` takes it."""
@@ -180,7 +191,7 @@ class Plan:
             self.group_of_band,
             self.first[t].astype(np.int32),
             self.second[t].astype(np.int32),
-            self.fade[t],
+            self.fade(t),
             self.residual[t],
         )
 
@@ -302,6 +313,8 @@ def plan(
         np.stack([s.first for s in selections]), settings.hold, settings.fade
     )
     index = np.min_scalar_type(synth.model.n_prototypes - 1)
+    frames = min(settings.fade, settings.hold)
+    step = np.rint(alpha * (frames + 1)).astype(np.min_scalar_type(frames))
     return Plan(
         mode=mode,
         synthesis=synth.settings,
@@ -313,7 +326,8 @@ def plan(
         group_of_band=selections[0].group_of_band,
         first=first.astype(index),
         second=second.astype(index),
-        fade=alpha,
+        fade_step=step,
+        fade_frames=frames,
         residual=miss,
         clamped=span.clamped,
     )
