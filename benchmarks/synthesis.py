@@ -28,7 +28,6 @@ import cv2
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-MODES = ("enhance", "stats", "auto", "matched", "regional_blend", "blend")
 
 
 def build(frames, points, size=None):
@@ -47,12 +46,11 @@ def build(frames, points, size=None):
     return build_actor_model([frames[i] for i in idx], points[idx], scheme), points
 
 
-def time_modes(model, points, frames_idx, warp_step):
-    from facedetail.synthesis import Synthesizer
+def time_modes(synth, points, frames_idx):
+    from facedetail.synthesis import MODES
 
-    synth = Synthesizer(model, warp_step=warp_step)
     out = {}
-    for mode in MODES:
+    for mode in (m for m in MODES if m != "nearest"):  # nearest: enhance of one-hot weights
         stages = {"weights": [], "select": [], "canvas": [], "render": [], "total": []}
         whole = synth.whole_face(mode)
         for k, i in enumerate([frames_idx[0], *frames_idx]):
@@ -60,7 +58,7 @@ def time_modes(model, points, frames_idx, warp_step):
             target = synth.canvas_points(points[i])
             w, _ = synth.weights(target, whole_face=whole)
             t1 = time.perf_counter()
-            sel = synth.select(w, mode)
+            sel = synth.select(synth.mode_weights(w, mode), mode)
             t2 = time.perf_counter()
             canvas = synth.canvas(sel)
             t3 = time.perf_counter()
@@ -74,13 +72,13 @@ def time_modes(model, points, frames_idx, warp_step):
     return out
 
 
-def animate_fps(model, points):
-    from facedetail.animation import animate
-    from facedetail.synthesis import Synthesizer
+def animate_fps(synth, points):
+    """Frames per second of the whole animation: :func:`plan`, then :func:`render` of each."""
+    from facedetail.animation import AnimationSettings, plan, render
 
-    synth = Synthesizer(model)
     t0 = time.perf_counter()
-    count = sum(1 for _ in animate(synth, points, "auto"))
+    made = plan(synth, points, "auto", AnimationSettings())
+    count = sum(1 for t in range(made.n_frames) if render(synth, made, t) is not None)
     return round(count / (time.perf_counter() - t0), 1)
 
 
@@ -109,19 +107,23 @@ def main() -> None:
         "frames_timed": len(idx),
         "unit": "ms per frame (median)",
     }
+    from facedetail.synthesis import SynthesisSettings, Synthesizer
+
     model, _ = build(frames, points)
+    synth = Synthesizer(model, SynthesisSettings(warp_step=3))
     result["clip_size"] = {
         "frame": list(model.frame_size),
         "canvas": list(model.canvas_shape),
-        "warp_step_3": time_modes(model, points, idx, 3),
-        "warp_step_1": time_modes(model, points, idx, 1),
-        "animate_fps_auto": animate_fps(model, points),
+        "warp_step_3": time_modes(synth, points, idx),
+        # A fresh operator (its own, cold cache), as the 3-px one had: comparable timings.
+        "warp_step_1": time_modes(Synthesizer(model, warp_step=1), points, idx),
+        "animate_fps_auto": animate_fps(synth, points),
     }
     big, big_points = build(frames, points, size=1024)
     result["1024"] = {
         "frame": list(big.frame_size),
         "canvas": list(big.canvas_shape),
-        "warp_step_3": time_modes(big, big_points, idx[:10], 3),
+        "warp_step_3": time_modes(Synthesizer(big, warp_step=3), big_points, idx[:10]),
     }
     result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     print(json.dumps(result, indent=2))
