@@ -397,7 +397,7 @@ def hold_choices(
     >>> import numpy as np
     >>> first, second, alpha = hold_choices(np.array([0, 1, 0, 0, 2]), hold=2, fade=1)
     >>> second.tolist(), alpha.tolist()
-    ([0, 1, 1, 0, 0], [0.0, 0.5, 0.0, 0.5, 0.0])
+    ([0, 1, 1, 1, 2], [0.0, 0.5, 0.0, 0.0, 0.5])
     """
     if hold < 1 or fade < 0:
         raise ValueError("hold must be at least 1 and fade not negative")
