@@ -296,9 +296,6 @@ class _EnhanceCache:
                 self._items.popitem(last=False)
         return img
 
-    def __len__(self) -> int:
-        return len(self._items)
-
 
 class _ModelArrays:
     """Everything weight- and settings-independent about one model (computed once)."""
@@ -528,6 +525,7 @@ class Synthesizer:
 
     @property
     def n_regions(self) -> int:
+        """The model's number of regions."""
         return self._model.n_regions
 
     @property
