@@ -166,13 +166,13 @@ def test_landmark_file_with_nan_or_wrong_count(short_clip, short_track, tmp_path
     text[9] = text[9].rsplit(",", 2)[0]
     short.write_text("\n".join(text))
     code, _, err = run(capsys, "build", short_clip, "-o", tmp_path / "a.fdm", "--points", short)
-    assert_one_line_error(code, err, "row 10 has 67 points, the first row 68")
+    assert_one_line_error(code, err, "line 10 has 67 points, line 1 has 68")
     assert not (tmp_path / "a.fdm").exists()
 
 
 def test_fewer_than_three_prototypes(short_clip, tmp_path, capsys):
     code, _, err = run(capsys, "build", short_clip, "-o", tmp_path / "a.fdm", "--prototypes", "2")
-    assert_one_line_error(code, err, "need at least 3 prototypes")
+    assert_one_line_error(code, err, "--prototypes must be from 3 to 64")
     code, _, err = run(
         capsys, "build", short_clip, "-o", tmp_path / "a.fdm", "--frames", "0,9", "-q"
     )

@@ -101,8 +101,8 @@ def test_synthesize_bad_points(model_file, short_track, tmp_path, capsys):
     "argv,pattern",
     [
         (["--auto-threshold", "1.5"], "--auto-threshold must be in \\[0, 1\\]"),
-        (["--min-points", "0"], "--min-points must be at least 1"),
-        (["--warp-step", "0"], "step must be a positive integer"),
+        (["--min-points", "0"], "--min-points must be an integer of at least 1"),
+        (["--warp-step", "0"], "--warp-step must be an integer from 1 to 16"),
     ],
 )
 def test_bad_synthesis_options(model_file, short_track, tmp_path, capsys, argv, pattern):
@@ -188,7 +188,7 @@ def test_animate_bad_parameters(model_file, short_track, tmp_path, capsys):
     code, _, err = run(
         capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.mp4", "--lambda", "-1"
     )
-    assert_one_line_error(code, err, "--lambda must not be negative")
+    assert_one_line_error(code, err, "--lambda must be a number from 0 to")
     code, _, err = run(capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.gif")
     assert_one_line_error(code, err, "must end in .mp4")
     code, _, err = run(
@@ -201,9 +201,9 @@ def test_animate_bad_parameters(model_file, short_track, tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv,pattern",
     [
-        (["--hold", "0"], "--hold must be at least 1 and --fade not negative"),
-        (["--fade", "-1"], "--hold must be at least 1 and --fade not negative"),
-        (["--lambda", "-1"], "--lambda must not be negative"),
+        (["--hold", "0"], "--hold must be a whole number of frames from 1 to"),
+        (["--fade", "-1"], "--fade must be a whole number of frames from 0 to"),
+        (["--lambda", "-1"], "--lambda must be a number from 0 to"),
     ],
 )
 def test_evaluate_checks_the_flicker_animation_options_first(

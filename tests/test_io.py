@@ -719,3 +719,12 @@ def test_another_clips_track_is_refused(tmp_path):
         match_frame_size(track, source, "t.npz")
     match_frame_size(_track(frame_size=(480, 640)), source)
     match_frame_size(_track(frame_size=None), source)
+
+
+def test_an_existing_output_may_be_replaced(tmp_path):
+    from facedetail.io import check_output
+
+    for kind, make in (("file", lambda p: p.write_text("old")), ("dir", lambda p: p.mkdir())):
+        out = tmp_path / f"existing-{kind}"
+        make(out)
+        assert check_output(out, [], None if kind == "dir" else None, "output", kind) == out

@@ -492,7 +492,7 @@ def check_output(
     if len(os.fsencode(os.path.abspath(out))) >= 4096:
         raise InputError(f"{out}: the path is too long")
     final = _final_location(out)
-    ancestor = _nearest_existing(final)
+    ancestor = _nearest_existing(final.parent)  # where the temporary output will be made
     for inp in inputs:
         if inp is None or not str(inp):
             continue

@@ -28,7 +28,7 @@ def _table(p: argparse.ArgumentParser, rows) -> None:
         default = kw.get("default")
         if default is not None and kw.get("action") is None:
             text += f" (default {default:g})" if isinstance(default, float) else f" ({default})"
-        p.add_argument(flag, help=text, **kw)
+        p.add_argument(*flag.split(), help=text, **kw)
 
 
 def _smooth_rows():
@@ -262,7 +262,7 @@ COMMANDS = {
         None,
         lambda: [
             (
-                "--output",
+                "-o --output",
                 "folder for everything it writes",
                 {"default": "facedetail-demo", "metavar": "DIR"},
             ),

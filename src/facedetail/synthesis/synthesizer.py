@@ -145,7 +145,7 @@ class SynthesisSettings:
     max_gain: float = 4.0
 
     def validate(self) -> SynthesisSettings:
-        """Raise :class:`~facedetail.errors.InputError` naming the first bad field.
+        """Raise :class:`~facedetail.errors.InputError` naming the first bad field (its CLI flag).
 
         Returns
         -------
@@ -154,16 +154,16 @@ class SynthesisSettings:
         """
         f, t = self.feather, self.auto_threshold
         _check(_finite(f) and f >= 0, f"feather must be a finite number >= 0, got {f!r}")
-        _check(_finite(t) and 0 <= t <= 1, f"auto_threshold must be in [0, 1], got {t!r}")
+        _check(_finite(t) and 0 <= t <= 1, f"--auto-threshold must be in [0, 1], got {t!r}")
         p = self.min_points
         _check(
             p is None or (_integer(p) and p >= 1),
-            f"min_points must be an integer of at least 1 (or None), got {p!r}",
+            f"--min-points must be an integer of at least 1, got {p!r}",
         )
         s = self.warp_step
         _check(
             _integer(s) and 1 <= s <= MAX_WARP_STEP,
-            f"warp_step must be an integer from 1 to {MAX_WARP_STEP}, got {s!r}",
+            f"--warp-step must be an integer from 1 to {MAX_WARP_STEP}, got {s!r}",
         )
         for name, options in (("interpolation", Interpolation), ("stats_group", StatsGroup)):
             value = getattr(self, name)
