@@ -727,4 +727,4 @@ def test_an_existing_output_may_be_replaced(tmp_path):
     for kind, make in (("file", lambda p: p.write_text("old")), ("dir", lambda p: p.mkdir())):
         out = tmp_path / f"existing-{kind}"
         make(out)
-        assert check_output(out, [], None if kind == "dir" else None, "output", kind) == out
+        assert check_output(out, [], None, "output", kind) == out
