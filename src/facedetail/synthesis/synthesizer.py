@@ -163,7 +163,7 @@ class SynthesisSettings:
         s = self.warp_step
         _check(
             _integer(s) and 1 <= s <= MAX_WARP_STEP,
-            f"warp_step must be an integer from 1 to {MAX_WARP_STEP}, got {s!r}",
+            f"warp_step must be a positive integer, at most {MAX_WARP_STEP}, got {s!r}",
         )
         for name, options in (("interpolation", Interpolation), ("stats_group", StatsGroup)):
             value = getattr(self, name)
