@@ -118,7 +118,7 @@ class AnimationSettings:
         return self
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compare the fields, not the plans
 class Plan:
     """Everything :func:`render` needs to make any frame of an animation.
 
