@@ -13,7 +13,7 @@ from facedetail.synthetic import write_demo_inputs
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     folder = tmp_path_factory.mktemp("signals")
-    clip, points, drive = write_demo_inputs(folder / "inputs", 48, 160)
+    clip, points, drive = write_demo_inputs(folder / "inputs", 96, 160)
     model = folder / "inputs" / "actor.fdm"
     build = [
         sys.executable, "-m", "facedetail.cli", "build", str(clip), "--points", str(points),
@@ -61,7 +61,7 @@ def test_animate_killed_during_its_encoding_leaves_nothing(demo, tmp_path):
         _cli("animate", model, "--drive", drive, "-q", "-o", work / "a.mp4",
              "--frames-dir", work / "frames"),
         signal.SIGTERM,
-        when=lambda: any(p.is_file() and p.stat().st_size > 0 for p in part_files(work)),
+        when=lambda: len(part_files(work)) >= 2,  # the video's and the frames' temporaries
         poll=0.001,
     )  # fmt: skip
     assert run.signalled, run.stderr
