@@ -917,38 +917,27 @@ def _is_real(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def _read_json(path: Path) -> Track:
-    text = _read_text(path, "JSON")
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc})") from None
-    except RecursionError:
-        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
-    if not isinstance(doc, dict) or "points" not in doc:
-        raise InputError(f"{path}: expected an object with a 'points' list")
-    rows = doc["points"]
-    if not isinstance(rows, list) or not rows:
-        raise InputError(f"{path}: 'points' must be a non-empty list of frames")
-
+def _json_frames(doc: dict, rows: list, path: Path) -> np.ndarray:
+    """The ``frames`` entry: distinct whole frame numbers >= 0, one per row (default 0..N-1)."""
     frames_doc = doc.get("frames")
     if frames_doc is None:
-        frames = np.arange(len(rows))
-    else:
-        if not isinstance(frames_doc, list):
-            raise InputError(f"{path}: 'frames' must be a list of frame numbers")
-        if len(frames_doc) != len(rows):
-            raise InputError(
-                f"{path}: 'frames' has {len(frames_doc)} entries, 'points' {len(rows)}"
-            )
-        values = []
-        for i, f in enumerate(frames_doc):
-            if not _is_real(f):
-                raise InputError(f"{path}: frames[{i}] is {json.dumps(f)[:20]}, not a number")
-            values.append(_frame_number(float(f), path, f"frames[{i}]"))
-        frames = np.array(values, dtype=np.int64)
-        _check_frames(frames, path, [f"frames[{i}]" for i in range(len(frames))])
+        return np.arange(len(rows))
+    if not isinstance(frames_doc, list):
+        raise InputError(f"{path}: 'frames' must be a list of frame numbers")
+    if len(frames_doc) != len(rows):
+        raise InputError(f"{path}: 'frames' has {len(frames_doc)} entries, 'points' {len(rows)}")
+    values = []
+    for i, f in enumerate(frames_doc):
+        if not _is_real(f):
+            raise InputError(f"{path}: frames[{i}] is {json.dumps(f)[:20]}, not a number")
+        values.append(_frame_number(float(f), path, f"frames[{i}]"))
+    frames = np.array(values, dtype=np.int64)
+    _check_frames(frames, path, [f"frames[{i}]" for i in range(len(frames))])
+    return frames
 
+
+def _json_points(rows: list, frames: np.ndarray, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The ``points`` rows as (N, P, 2) floats, and which rows have a face (not ``null``)."""
     n_points = None
     found = np.ones(len(rows), bool)
     for r, row in enumerate(rows):
@@ -981,7 +970,11 @@ def _read_json(path: Path) -> Track:
         if row is not None:
             points[r] = [[np.nan if v is None else float(v) for v in pt] for pt in row]
     _check_points(points, path, frames, found)
+    return points, found
 
+
+def _json_extras(doc: dict, n_points: int, path: Path):
+    """``fps``, ``stable`` and ``frame_size``, checked (defaults 30, None, None)."""
     fps = doc.get("fps", 30.0)
     if not _is_real(fps) or not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
         raise InputError(
@@ -1010,15 +1003,26 @@ def _read_json(path: Path) -> Track:
         ):
             raise InputError(f"{path}: 'frame_size' must be [height, width], positive integers")
         frame_size = (frame_size[0], frame_size[1])
-    return Track(
-        points,
-        found,
-        float(fps),
-        frame_size,
-        source=str(path),
-        frames=frames,
-        stable=stable,
-    )
+    return float(fps), stable, frame_size
+
+
+def _read_json(path: Path) -> Track:
+    text = _read_text(path, "JSON")
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
+    if not isinstance(doc, dict) or "points" not in doc:
+        raise InputError(f"{path}: expected an object with a 'points' list")
+    rows = doc["points"]
+    if not isinstance(rows, list) or not rows:
+        raise InputError(f"{path}: 'points' must be a non-empty list of frames")
+    frames = _json_frames(doc, rows, path)
+    points, found = _json_points(rows, frames, path)
+    fps, stable, frame_size = _json_extras(doc, points.shape[1], path)
+    return Track(points, found, fps, frame_size, source=str(path), frames=frames, stable=stable)
 
 
 def _read_npz(path: Path) -> Track:
