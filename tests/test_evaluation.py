@@ -31,6 +31,26 @@ def test_a_frame_compared_with_itself_is_perfect(synthetic_setup):
     assert m["detail"] == pytest.approx(1.0) and m["detail_corr"] == pytest.approx(1.0)
     assert m["sharpness"] == pytest.approx(1.0) and m["sigma_error"] == pytest.approx(0.0)
     assert m["psnr"] > 100
+    assert m["delta_e"] == pytest.approx(0.0, abs=1e-9) and m["lip_chroma"] == pytest.approx(1.0)
+
+
+def test_colour_metrics_see_pale_lips_that_luminance_misses(synthetic_setup):
+    """Desaturating the lips keeps their luminance but moves delta_e and lip_chroma."""
+    import cv2
+
+    frames, points, model, ev = synthetic_setup
+    posed = ev.pose_normalized(frames[30], points[30])
+    truth = ev.truth(posed, points[30])
+    ycc = cv2.cvtColor(posed, cv2.COLOR_RGB2YCrCb).astype(np.float64)
+    x0, y0, w, h = model.box
+    lips = np.zeros(posed.shape[:2], bool)
+    lips[y0 : y0 + h, x0 : x0 + w] = truth.lips
+    ycc[lips, 1:] = 128 + 0.3 * (ycc[lips, 1:] - 128)  # the same Y, a third of the colour
+    pale = cv2.cvtColor(np.clip(ycc, 0, 255).astype(np.uint8), cv2.COLOR_YCrCb2RGB)
+    m = ev.compare(pale, truth)
+    assert truth.lips.sum() > 50
+    assert m["lip_chroma"] < 0.6 and m["delta_e"] > 0.1
+    assert m["ssim"] > 0.99  # what the luminance metrics see: almost nothing
 
 
 def test_warp_only_is_near_the_truth_and_enhance_keeps_more_detail_than_blend(synthetic_setup):

@@ -19,6 +19,12 @@ Metrics per frame:
     mean gradient magnitude, synthesized over real.
 ``sigma_error``
     Σ_k,f |σ_syn - σ_real| / Σ_k,f σ_real over the face tiles and high bands.
+``delta_e``
+    mean CIEDE2000 colour difference to the real frame inside the face mask
+    (CIELAB, D65): the luminance metrics above do not see colour.
+``lip_chroma``
+    CIELAB chroma (√(a*² + b*²)) inside the lips' outline, synthesized over
+    real (1.0 = as saturated as reality; blended colour pales red lips).
 ``flicker``
     (whole clip animated by its own track) mean absolute frame-to-frame
     change of the high bands, synthesized over real (1.0 = as steady as reality).
@@ -75,10 +81,20 @@ EVAL_MODES = (
     "nearest",
     "warp_only",
 )
-METRICS = ("ssim", "psnr", "detail", "detail_corr", "sharpness", "sigma_error", "flicker")
+METRICS = (
+    "ssim",
+    "psnr",
+    "detail",
+    "detail_corr",
+    "sharpness",
+    "sigma_error",
+    "delta_e",
+    "lip_chroma",
+    "flicker",
+)
 #: Ratios to reality (best at 1.0) and errors (best at 0); the other metrics are best highest.
-RATIO_METRICS = ("detail", "sharpness", "flicker")
-ERROR_METRICS = ("sigma_error",)
+RATIO_METRICS = ("detail", "sharpness", "lip_chroma", "flicker")
+ERROR_METRICS = ("sigma_error", "delta_e")
 
 
 def held_out_frames(
@@ -131,6 +147,23 @@ def _gradient(y: np.ndarray) -> np.ndarray:
     return np.hypot(cv2.Sobel(y, cv2.CV_64F, 1, 0), cv2.Sobel(y, cv2.CV_64F, 0, 1))
 
 
+def _chroma(lab: np.ndarray, mask: np.ndarray) -> float:
+    """Mean CIELAB chroma inside ``mask`` (NaN for an empty mask)."""
+    if not mask.any():
+        return float("nan")
+    return float(np.hypot(lab[..., 1], lab[..., 2])[mask].mean())
+
+
+def _colour(lab: np.ndarray, truth: Truth) -> dict[str, float]:
+    """``delta_e`` and (where the scheme has lips) ``lip_chroma`` of a synthesized frame."""
+    from skimage.color import deltaE_ciede2000
+
+    out = {"delta_e": float(deltaE_ciede2000(truth.lab, lab)[truth.mask].mean())}
+    if truth.lips.any():
+        out["lip_chroma"] = _chroma(lab, truth.lips) / max(truth.lip_chroma, 1e-12)
+    return out
+
+
 @dataclass
 class Truth:
     """A real frame's side of the metrics (:meth:`Evaluator.truth`).
@@ -151,6 +184,12 @@ class Truth:
         Face tiles of the mask.
     sigma : ndarray, shape (F, n_tiles)
         Per-tile σ of every high band on those tiles.
+    lab : ndarray, shape (H, W, 3)
+        CIELAB of the canvas crop.
+    lips : ndarray of bool, shape (H, W)
+        Inside the outer lips' outline (empty for a scheme without lips).
+    lip_chroma : float
+        Mean CIELAB chroma inside ``lips``.
     """
 
     luma: np.ndarray
@@ -161,6 +200,9 @@ class Truth:
     gradient: float
     tiles: np.ndarray
     sigma: np.ndarray
+    lab: np.ndarray
+    lips: np.ndarray
+    lip_chroma: float
 
 
 @dataclass
@@ -202,6 +244,20 @@ class Evaluator:
         return self.synth.synthesize(points, mode)[0]
 
     # ----------------------------------------------------------------- metrics
+    def _lab(self, frame: np.ndarray) -> np.ndarray:
+        from skimage.color import rgb2lab
+
+        return rgb2lab(frame[self.crop])
+
+    def _lips(self, target: np.ndarray) -> np.ndarray:
+        """Inside the outer lips' polygon of a target (canvas points); empty without lips."""
+        groups = self.model.scheme.groups
+        mask = np.zeros(self.model.canvas_shape, np.uint8)
+        if "outer_lips" in groups:
+            poly = np.round(target[list(groups["outer_lips"])] * 16).astype(np.int32)
+            cv2.fillPoly(mask, [poly], 1, lineType=cv2.LINE_8, shift=4)
+        return mask.astype(bool)
+
     def _luma(self, frame: np.ndarray) -> np.ndarray:
         return rgb_to_ycc(frame[self.crop].astype(np.float32) / 255.0)[..., 0].astype(np.float64)
 
@@ -222,6 +278,8 @@ class Evaluator:
         masks = _band_masks(mask, self.pyramid.band_shapes[:-1])
         grid = self.model.config.grid
         tiles = face_tiles(mask, grid, 1.0)
+        lab = self._lab(real_posed)
+        lips = self._lips(target)
         return Truth(
             luma=luma,
             mask=mask,
@@ -231,6 +289,9 @@ class Evaluator:
             gradient=float(_gradient(luma)[mask].mean()),
             tiles=tiles,
             sigma=tile_sigma(bands, luma.shape, grid)[:, tiles],
+            lab=lab,
+            lips=lips,
+            lip_chroma=_chroma(lab, lips),
         )
 
     def compare(self, synthesized: np.ndarray, truth: Truth) -> dict[str, float]:
@@ -247,6 +308,7 @@ class Evaluator:
             float((s[m] * r[m]).sum()) for s, r, m in zip(bs, t.bands, t.band_masks, strict=True)
         )
         ss = tile_sigma(bs, ys.shape, self.model.config.grid)[:, t.tiles]
+        lab = self._lab(synthesized)
         return {
             "ssim": float(ssim_map[t.mask].mean()),
             "psnr": float(10 * np.log10(1.0 / max(mse, 1e-12))),
@@ -254,6 +316,7 @@ class Evaluator:
             "detail_corr": cross / max(np.sqrt(es * t.energy), 1e-12),
             "sharpness": float(_gradient(ys)[t.mask].mean() / max(t.gradient, 1e-12)),
             "sigma_error": float(np.abs(ss - t.sigma).sum() / max(t.sigma.sum(), 1e-12)),
+            **_colour(lab, t),
         }
 
     def high_pass(self, frame: np.ndarray) -> np.ndarray:

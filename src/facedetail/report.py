@@ -96,8 +96,9 @@ def write_report(
     metrics = [  # per frame: every metric but flicker, which is one number per clip
         m for m in METRICS if any(m in per_frame[mode] for mode in per_frame)
     ]
-    fig = Figure(figsize=(15, 7.5))
-    axes = fig.subplots(2, 3)
+    cols = (len(metrics) + 1) // 2
+    fig = Figure(figsize=(5 * cols, 7.5))
+    axes = fig.subplots(2, cols, squeeze=False)
     frames = report["frames"]
     for ax, metric in zip(axes.ravel(), metrics, strict=False):
         for mode, values in per_frame.items():
@@ -113,6 +114,8 @@ def write_report(
         f"{report['prototypes']} prototypes",
         fontsize=10,
     )
+    for ax in axes.ravel()[len(metrics) :]:
+        ax.axis("off")
     fig.tight_layout()
     written.append(save_figure(fig, out / "metrics.png"))
 
@@ -186,8 +189,8 @@ def report_markdown(report: dict, pictures: Sequence[str]) -> str:
             else ""
         ),
         "",
-        "Means over frames (`detail`, `sharpness`, `flicker`: 1.0 = as real; "
-        "`sigma_error`: lower is better):",
+        "Means over frames (`detail`, `sharpness`, `lip_chroma`, `flicker`: 1.0 = as real; "
+        "`sigma_error`, `delta_e` (CIEDE2000 in the face mask): lower is better):",
         "",
         "| mode | " + " | ".join(cols) + " |",
         "|---|" + "---|" * len(cols),
