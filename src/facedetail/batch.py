@@ -247,7 +247,7 @@ def _parse(argv: list[str]) -> argparse.Namespace:
     except SystemExit:
         lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
         message = lines[-1] if lines else "--help and --version are not job options"
-        raise InputError(re.sub(r"^facedetail \w+: error: ", "", message)) from None
+        raise InputError(re.sub(r"^facedetail( \w+)?: error: ", "", message)) from None
 
 
 def _parses(argv: list[str]) -> bool:
@@ -350,7 +350,7 @@ def _check_job(job: Job, ref, made: set[Path]) -> None:
                 col = {"points": "drive"}.get(dest, dest)
                 raise InputError(f"{flag} is given by the {col} column, not in the options")
         if job.kind in ("build", "evaluate") and args.points:
-            path, dep = ref(args.points)
+            path, dep = ref(args.points, job.row)
             args.points = str(path)
             if dep is not None:
                 job.depends = (*job.depends, dep)
@@ -431,18 +431,20 @@ def read_jobs(path: str | os.PathLike, outdir: str | os.PathLike = ".") -> list[
         jobs.append(Job(n, row["kind"], Path(), output, cells=row))
     outputs = {j.row: j.output for j in jobs}
 
-    def ref(text: str) -> tuple[Path, int | None]:
-        if text in by_text:
+    def ref(text: str, row: int) -> tuple[Path, int | None]:
+        """An input's path, and the other row whose output it is."""
+        if by_text.get(text, row) != row:
             return outputs[by_text[text]], by_text[text]
         p = _resolve(text, base)
-        return p, by_path.get(p)
+        dep = by_path.get(p)
+        return p, dep if dep != row else None
 
     for job in jobs:
         deps = []
-        job.input, dep = ref(job.cells["input"])
+        job.input, dep = ref(job.cells["input"], job.row)
         deps.append(dep)
         if job.cells.get("drive"):
-            job.drive, dep = ref(job.cells["drive"])
+            job.drive, dep = ref(job.cells["drive"], job.row)
             deps.append(dep)
         job.depends = tuple(d for d in deps if d is not None)
     for job in jobs:
@@ -909,7 +911,23 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         yield client
 
 
-def _dashboard(client) -> str | None:
+def _has_bokeh() -> bool:
+    """Whether this process can serve Dask's dashboard (run on the scheduler)."""
+    import importlib.util
+
+    return importlib.util.find_spec("bokeh") is not None
+
+
+def _dashboard(client, local: bool) -> str | None:
+    """The dashboard's address, if there is one (a local one needs bokeh installed)."""
+    import importlib.util
+
+    if local and importlib.util.find_spec("bokeh") is None:
+        return None  # the scheduler's HTTP server runs, but serves no dashboard
+    if not local:
+        with contextlib.suppress(Exception):  # a scheduler without facedetail cannot say
+            if not client.run_on_scheduler(_has_bokeh):
+                return None
     try:
         return client.dashboard_link or None
     except (KeyError, AttributeError, TypeError):
@@ -932,8 +950,15 @@ def _spec(job: Job, token: str) -> _Spec:
     )
 
 
-def _submit(client, job: Job, deps: list, n_chunks: int, token: str) -> dict:
-    """Submit one job's tasks; the futures by role."""
+def _submit(client, job: Job, deps: list, workers: list[str], token: str) -> dict:
+    """Submit one job's tasks; the futures by role.
+
+    An animation's frame ranges are dealt out over ``workers`` in turn (a loose
+    restriction: another worker takes one if its worker is gone or busy), so
+    one long drive uses the whole cluster; left to itself the scheduler keeps
+    every range on the worker that holds the plan.
+    """
+    n_chunks = CHUNKS_PER_WORKER * max(1, len(workers))
     spec = _spec(job, token)
     key = f"row{job.row}-{token}"
     opts = {"retries": RETRIES, "pure": False}
@@ -944,7 +969,17 @@ def _submit(client, job: Job, deps: list, n_chunks: int, token: str) -> dict:
     planned = client.submit(plan_task, spec, *deps, key=f"plan-{key}", **opts)
     summary = client.submit(summary_task, spec, planned, key=f"summary-{key}", **opts)
     chunks = [
-        client.submit(chunk_task, spec, planned, k, n_chunks, key=f"render-{k}-{key}", **opts)
+        client.submit(
+            chunk_task,
+            spec,
+            planned,
+            k,
+            n_chunks,
+            key=f"render-{k}-{key}",
+            workers=[workers[(job.row + k) % len(workers)]] if workers else None,
+            allow_other_workers=True,
+            **opts,
+        )
         for k in range(n_chunks)
     ]
     final = client.submit(join_task, spec, summary, *chunks, key=f"join-{key}", **opts)
@@ -1073,7 +1108,7 @@ def run_batch(
         pending = [j for j in jobs if outcomes[j.row].status == "pending"]
         if pending:
             with _client(scheduler, workers) as client:
-                link = _dashboard(client)
+                link = _dashboard(client, scheduler is None)
                 if link:
                     bar.say(f"facedetail batch: Dask dashboard at {link}")
                 _run_graph(client, pending, by_row, outcomes, manifest, outdir, bar, token)
@@ -1120,26 +1155,41 @@ def _resolve_blocked(jobs: list[Job], outcomes: dict[int, _Outcome]) -> None:
 
 
 def _run_graph(client, pending, by_row, outcomes, manifest, outdir, bar, token) -> None:
+    """Submit every job once the rows it waits for are done; record each as it finishes.
+
+    A job waits here, in the driver, rather than in the graph: a finished job's
+    result then never has to be kept (or recomputed, when the worker holding it
+    dies) for the jobs after it.  Inside a job the plan, the frame ranges and
+    the join are one Dask graph.
+    """
     from distributed import as_completed
 
-    n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
-    n_chunks = CHUNKS_PER_WORKER * n_workers
-    submitted: dict[int, dict] = {}
+    workers = sorted(client.scheduler_info(n_workers=-1).get("workers", {}))
+    waiting = {j.row: j for j in _topological(pending, by_row)}
     role: dict[Any, tuple[int, str]] = {}
-    order = _topological(pending, by_row)
-    for job in order:
-        deps = [submitted[d]["final"] for d in job.depends if d in submitted]
-        futures = _submit(client, job, deps, n_chunks, token)
-        submitted[job.row] = futures
-        role[futures["final"]] = (job.row, "final")
-        if futures["summary"] is not None:
-            role[futures["summary"]] = (job.row, "summary")
-        for f in futures["chunks"]:
-            role[f] = (job.row, "chunk")
-    for future in as_completed(list(role)):
-        row, what = role[future]
+    running = as_completed()
+
+    def submit_ready() -> None:
+        for row, job in list(waiting.items()):
+            states = [outcomes[d].status for d in job.depends]
+            if all(s in ("done", "skipped (complete)") for s in states):
+                del waiting[row]
+                futures = _submit(client, job, [], workers, token)
+                role[futures["final"]] = (row, "final")
+                if futures["summary"] is not None:
+                    role[futures["summary"]] = (row, "summary")
+                for f in futures["chunks"]:
+                    role[f] = (row, "chunk")
+                for f in (futures["summary"], *futures["chunks"], futures["final"]):
+                    if f is not None:
+                        running.add(f)
+
+    submit_ready()
+    for future in running:
+        row, what = role.pop(future)
         job, o = by_row[row], outcomes[row]
         r: _Result | None = future.result() if future.status == "finished" else None
+        future.release()
         if what == "summary":
             if r is not None and r.ok:
                 bar.more_frames(r.frames)
@@ -1168,9 +1218,9 @@ def _run_graph(client, pending, by_row, outcomes, manifest, outdir, bar, token) 
             else:
                 o.status = "skipped" if r.skipped else "failed"
                 o.error = r.error or ""
-                if o.status == "failed":
-                    bar.say(f"facedetail batch: row {row} failed: {o.error}")
-        future.release()
+        if o.status == "failed":
+            bar.say(f"facedetail batch: row {row} failed: {o.error}")
+        submit_ready()
 
 
 def _topological(jobs: list[Job], by_row: dict[int, Job]) -> list[Job]:
