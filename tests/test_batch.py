@@ -336,6 +336,7 @@ def test_a_worker_killed_mid_batch_loses_nothing(inputs, cluster, tmp_path):
             "kind,input,output\nbuild,a.mp4,a.fdm\nbuild,b.mp4,./a.fdm\n",
             r"row 3, column output: .*a.fdm is also the output of row 2",
         ),
+        ("kind,input,output\nevaluate,a.mp4,results.csv\n", r"row 2, column output: results.csv"),
         (
             "kind,input,output,drive\nanimate,b.fdm,a.fdm,d.json\nanimate,a.fdm,b.fdm,d.json\n",
             r"row 2, column input: the rows wait for each other \(2 -> 3 -> 2\)",

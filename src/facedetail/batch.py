@@ -421,6 +421,10 @@ def read_jobs(path: str | os.PathLike, outdir: str | os.PathLike = ".") -> list[
         row = dict.fromkeys(COLUMNS, "") | dict(zip(header, cells, strict=True))
         _check_cells(path, n, row)
         output = _resolve(row["output"], outdir)
+        if output in (outdir / MANIFEST, outdir / RESULTS):
+            raise InputError(
+                f"{path} row {n}, column output: {output.name} in OUTDIR is the batch's own file"
+            )
         if output in by_path:
             raise InputError(
                 f"{path} row {n}, column output: {output} is also the output of row "
