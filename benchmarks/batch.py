@@ -85,16 +85,27 @@ def main() -> None:
             "frames": len(open_source(clip)),
             "track_s": round(time.perf_counter() - t0, 2),
         }
-    builds = [f"build,{c},models/{c.stem}.fdm,,,--points {c.stem}.npz" for c in clips]
-    for c in clips:
-        if not (folder / "models" / f"{c.stem}.fdm").exists():
-            break
-    else:
-        builds = []
+    # Models already in the folder are kept (the batch skips nothing else: a model made
+    # by another run has no manifest entry here, so it is not listed at all).
+    builds = [
+        f"build,{c},../models/{c.stem}.fdm,,,--points {c.stem}.npz"
+        for c in clips
+        if not (folder / "models" / f"{c.stem}.fdm").exists()
+    ]
     if builds:
-        report["build"] = _batch(builds, folder, "models", max(workers))
+        report["build"] = _batch(builds, folder, "build", max(workers))
     print(json.dumps(report), file=sys.stderr, flush=True)
 
+    longest = max(clips, key=lambda c: report["clips"][c.stem]["frames"])
+    model = next(c for c in clips if c != longest)
+    row = [f"animate,models/{model.stem}.fdm,long.mp4,{longest.stem}.npz,,"]
+    report["long"] = {"model": model.stem, "drive": longest.stem}
+    for n in workers:
+        report["long"][f"{n}_workers"] = _batch(row, folder, f"long-{n}", n)
+        print(json.dumps(report), file=sys.stderr, flush=True)
+    if len(workers) > 1:
+        one, two = (report["long"][f"{n}_workers"]["wall_s"] for n in workers[:2])
+        report["long"]["speedup"] = round(one / two, 2)
     drives = [
         f"animate,models/{m.stem}.fdm,{m.stem}-by-{d.stem}.mp4,{d.stem}.npz,,"
         for m in clips
@@ -111,16 +122,6 @@ def main() -> None:
             one, two = (report["many"][f"{n}_workers"]["wall_s"] for n in workers[:2])
             report["many"]["speedup"] = round(one / two, 2)
 
-    longest = max(clips, key=lambda c: report["clips"][c.stem]["frames"])
-    model = next(c for c in clips if c != longest)
-    row = [f"animate,models/{model.stem}.fdm,long.mp4,{longest.stem}.npz,,"]
-    report["long"] = {"model": model.stem, "drive": longest.stem}
-    for n in workers:
-        report["long"][f"{n}_workers"] = _batch(row, folder, f"long-{n}", n)
-        print(json.dumps(report), file=sys.stderr, flush=True)
-    if len(workers) > 1:
-        one, two = (report["long"][f"{n}_workers"]["wall_s"] for n in workers[:2])
-        report["long"]["speedup"] = round(one / two, 2)
     print(json.dumps(report, indent=1))
 
 

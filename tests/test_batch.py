@@ -87,7 +87,10 @@ def part_files(folder: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def built(inputs, cluster, tmp_path_factory):
-    """A batch of builds, animations and a synthesis, run once; (jobs file, outdir, code)."""
+    """A batch of builds, animations, a synthesis and an evaluation, run once.
+
+    (jobs file, outdir, exit status, model cache of the workers before, after).
+    """
     out = tmp_path_factory.mktemp("batch-out")
     jobs = write_jobs(
         inputs,
@@ -97,21 +100,21 @@ def built(inputs, cluster, tmp_path_factory):
             "animate,actor.fdm,anim-enhance.mp4,drive_points.json,enhance,--lambda 2",
             "synthesize,actor.fdm,face.png,drive_points.json,,--frame 5",
             f"build,actor.mp4,second.fdm,,,{FAST} --prototypes 5",
+            f'evaluate,actor.mp4,report,,,"{FAST} --max-frames 3 --no-flicker --modes blend"',
         ],
         "built.csv",
     )
     before = cluster[1].run(batch.cache_info)
-    with distributed.get_task_stream(cluster[1]) as stream:
-        code = run_batch(jobs, out, scheduler=cluster[0].scheduler_address, progress=False)
+    code = run_batch(jobs, out, scheduler=cluster[0].scheduler_address, progress=False)
     after = cluster[1].run(batch.cache_info)
-    return jobs, out, code, stream.data, before, after
+    return jobs, out, code, before, after
 
 
 def test_builds_and_animations_complete_with_valid_outputs(built, inputs):
     _, out, code, *_ = built
     assert code == 0
     res = results(out)
-    assert [r["status"] for r in res.values()] == ["done"] * 5
+    assert [r["status"] for r in res.values()] == ["done"] * 6
     model = load_model(out / "actor.fdm")
     assert model.n_prototypes == 6
     assert load_model(out / "second.fdm").n_prototypes == 5
@@ -122,7 +125,12 @@ def test_builds_and_animations_complete_with_valid_outputs(built, inputs):
         assert frames.std() > 5  # a face, not a blank
     face = iio.imread(out / "face.png")
     assert face.shape[2] == 3 and face.std() > 5
+    report = json.loads((out / "report" / "report.json").read_text())
+    assert report["frames_evaluated"] == 3 and list(report["modes"]) == ["blend"]
     manifest = json.loads((out / "manifest.json").read_text())["outputs"]
+    assert manifest[str(out / "report")]["size"] == sum(
+        p.stat().st_size for p in (out / "report").iterdir()
+    )
     for name in ("actor.fdm", "anim.mp4", "face.png"):
         entry = manifest[str(out / name)]
         assert entry["size"] == (out / name).stat().st_size
@@ -130,25 +138,40 @@ def test_builds_and_animations_complete_with_valid_outputs(built, inputs):
     assert part_files(out) == []
 
 
-def test_a_drive_split_over_workers_equals_animate(built, inputs, tmp_path):
+def test_a_drive_split_over_workers_equals_animate(built, inputs, cluster, tmp_path):
     """Frame ranges rendered on both workers, joined: the frames animate writes."""
     from facedetail.cli import main
 
-    _, out, _, stream, *_ = built
-    chunk_workers = {
-        t["worker"] for t in stream if str(t["key"]).startswith("render-") and "-row3-" in t["key"]
-    }
-    assert len(chunk_workers) == 2
+    _, out, *_ = built
+    model, drive = out / "actor.fdm", inputs / "drive_points.json"
+    jobs = write_jobs(
+        tmp_path,
+        [
+            f"animate,{model},split.mp4,{drive},,",
+            f"animate,{model},split-enhance.mp4,{drive},enhance,--lambda 2",
+        ],
+    )
+    with distributed.get_task_stream(cluster[1]) as stream:
+        code = run_batch(jobs, tmp_path, scheduler=cluster[0].scheduler_address, progress=False)
+    assert code == 0
+    for row in (2, 3):
+        keys = [
+            t for t in stream.data if t["key"].startswith("render-") and f"-row{row}-" in t["key"]
+        ]
+        workers = {t["worker"] for t in keys}
+        assert len(workers) == 2  # its frame ranges were rendered on both workers
     for name, extra in (
-        ("anim.mp4", []),
-        ("anim-enhance.mp4", ["--mode", "enhance", "--lambda", "2"]),
+        ("split.mp4", []),
+        ("split-enhance.mp4", ["--mode", "enhance", "--lambda", "2"]),
     ):
         ref = tmp_path / f"ref-{name}"
-        argv = ["animate", str(out / "actor.fdm"), "--drive", str(inputs / "drive_points.json")]
-        assert main([*argv, "-o", str(ref), "-q", *extra]) == 0
-        a, b = frames_of(ref), frames_of(out / name)
+        argv = ["animate", str(model), "--drive", str(drive), "-o", str(ref), "-q", *extra]
+        assert main(argv) == 0
+        a, b = frames_of(ref), frames_of(tmp_path / name)
         assert a.shape == b.shape
         assert np.array_equal(a, b)
+    # The batch's earlier renders of the same jobs are these frames too.
+    assert np.array_equal(frames_of(out / "anim.mp4"), frames_of(tmp_path / "split.mp4"))
 
 
 def test_models_are_loaded_once_per_worker(built):
@@ -163,11 +186,11 @@ def test_models_are_loaded_once_per_worker(built):
 
 def test_a_rerun_skips_complete_outputs(built, cluster):
     jobs, out, *_ = built
-    stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    stamps = {p.relative_to(out): p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
     assert run_batch(jobs, out, scheduler=cluster[0].scheduler_address, progress=False) == 0
     assert {r["status"] for r in results(out).values()} == {"skipped (complete)"}
-    for name in ("actor.fdm", "anim.mp4", "face.png"):
-        assert (out / name).stat().st_mtime_ns == stamps[name]
+    for name in ("actor.fdm", "anim.mp4", "face.png", "report/report.json"):
+        assert (out / name).stat().st_mtime_ns == stamps[Path(name)]
 
 
 def test_an_interrupted_batch_reruns_only_what_was_left(inputs, cluster, tmp_path):
