@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/batch.py [--clips man-mouth,man-pucker,woman-eyes,woman-frown]
                                [--data ../shared/data] [--out DIR] [--workers 1,2]
+                               [--many-clips man-pucker,woman-eyes] [--skip-long | --skip-many]
 
 On the shared clips: every clip is tracked once (``facedetail track``), a
 model built from each by one batch (its own track as ``--points``), then one
@@ -12,7 +13,11 @@ each driven by the other three) on a LocalCluster of 1 worker and again of 2
 (fresh output folders: nothing is skipped as complete).  Then the longest
 clip alone drives one model, on 1 worker and on 2: the speed-up of one long
 drive split into frame ranges.  Wall times include starting and closing the
-cluster, as the command does.  Prints one JSON object.
+cluster, as the command does.  ``--many-clips`` limits the many-drives batch to
+some of the models (each driven by the other chosen clips) when the machine is
+too slow for all twelve drives.  A LocalCluster of N workers gives each worker
+cores/N threads for the library's numba kernels, so 1 worker already uses
+every core in those kernels.  Prints one JSON object.
 """
 
 from __future__ import annotations
@@ -66,6 +71,11 @@ def main() -> None:
     ap.add_argument("--out", help="working folder (default: a temporary one)")
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--skip-many", action="store_true", help="only the long drive")
+    ap.add_argument("--skip-long", action="store_true", help="only the many drives")
+    ap.add_argument(
+        "--many-clips",
+        help="the models (and drives) of the many-drives batch (default: all of --clips)",
+    )
     a = ap.parse_args()
     from facedetail.cli import main as cli
     from facedetail.io import open_source
@@ -96,25 +106,27 @@ def main() -> None:
         report["build"] = _batch(builds, folder, "build", max(workers))
     print(json.dumps(report), file=sys.stderr, flush=True)
 
-    longest = max(clips, key=lambda c: report["clips"][c.stem]["frames"])
-    model = next(c for c in clips if c != longest)
-    row = [f"animate,models/{model.stem}.fdm,long.mp4,{longest.stem}.npz,,"]
-    report["long"] = {"model": model.stem, "drive": longest.stem}
-    for n in workers:
-        report["long"][f"{n}_workers"] = _batch(row, folder, f"long-{n}", n)
-        print(json.dumps(report), file=sys.stderr, flush=True)
-    if len(workers) > 1:
-        one, two = (report["long"][f"{n}_workers"]["wall_s"] for n in workers[:2])
-        report["long"]["speedup"] = round(one / two, 2)
+    if not a.skip_long:
+        longest = max(clips, key=lambda c: report["clips"][c.stem]["frames"])
+        model = next(c for c in clips if c != longest)
+        row = [f"animate,models/{model.stem}.fdm,long.mp4,{longest.stem}.npz,,"]
+        report["long"] = {"model": model.stem, "drive": longest.stem}
+        for n in workers:
+            report["long"][f"{n}_workers"] = _batch(row, folder, f"long-{n}", n)
+            print(json.dumps(report), file=sys.stderr, flush=True)
+        if len(workers) > 1:
+            one, two = (report["long"][f"{n}_workers"]["wall_s"] for n in workers[:2])
+            report["long"]["speedup"] = round(one / two, 2)
+    many = [c for c in clips if not a.many_clips or c.stem in a.many_clips.split(",")]
     drives = [
         f"animate,models/{m.stem}.fdm,{m.stem}-by-{d.stem}.mp4,{d.stem}.npz,,"
-        for m in clips
-        for d in clips
+        for m in many
+        for d in many
         if d != m
     ]
     # the batches below resolve models/... relative to the jobs file: the same folder
     if not a.skip_many:
-        report["many"] = {}
+        report["many"] = {"models": [c.stem for c in many], "drives": len(drives)}
         for n in workers:
             report["many"][f"{n}_workers"] = _batch(drives, folder, f"many-{n}", n)
             print(json.dumps(report), file=sys.stderr, flush=True)

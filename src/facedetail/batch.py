@@ -708,12 +708,18 @@ def _chunk_body(spec: _Spec, planned: _Result, k: int, n_chunks: int) -> _Result
     if not frames:
         return _Result(spec.row, value=None)
     _, synth = _synthesizer(Path(spec.input), spec.settings["synthesis"])
-    stack = np.stack([render(synth, made, t) for t in frames])
     folder = Path(spec.chunks)
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / f"{k:05d}.npy"
-    with atomic_path(target) as tmp, open(tmp, "wb") as fh:
-        np.save(fh, stack)
+    first = render(synth, made, frames[0])
+    with atomic_path(target) as tmp:
+        # Frames go straight to the file (memory stays one frame, however long the range).
+        out = np.lib.format.open_memmap(tmp, "w+", np.uint8, (len(frames), *first.shape))
+        out[0] = first
+        for i, t in enumerate(frames[1:], 1):
+            out[i] = render(synth, made, t)
+        out.flush()
+        del out
     return _Result(spec.row, value=str(target), frames=len(frames))
 
 
