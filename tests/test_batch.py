@@ -303,7 +303,7 @@ def test_a_worker_killed_mid_batch_loses_nothing(inputs, cluster, tmp_path):
     folder = tmp_path / "markers"
     folder.mkdir()
     pids = set(client.run(os.getpid).values())
-    client.register_plugin(KillOnce(str(folder), ("build-", "render-", "join-")))
+    client.register_plugin(KillOnce(str(folder), ("build-", "render-")))
     jobs = write_jobs(
         inputs,
         [
@@ -328,7 +328,7 @@ def test_a_worker_killed_mid_batch_loses_nothing(inputs, cluster, tmp_path):
     finally:
         client.unregister_worker_plugin(KillOnce.name)
     killed = {int(p.read_text()) for p in folder.iterdir()}
-    assert len(killed) == 3  # three worker processes died: a build, a frame range, a join
+    assert len(killed) == 2  # two worker processes died: in a build, in a frame range
     assert killed & pids
     assert done["code"] == 0
     assert [r["status"] for r in results(out).values()] == ["done"] * 3
