@@ -257,7 +257,7 @@ def test_a_bad_row_fails_alone(inputs, tmp_path, capsys):
         "bad-row.csv",
     )
     out = tmp_path / "out"
-    assert run_batch(jobs, out, workers=2, progress=False) == 1
+    assert run_batch(jobs, out, workers=2, progress=True) == 1
     res = results(out)
     status = {Path(k).name: (r["status"], r["error"]) for k, r in res.items()}
     assert status["good.fdm"] == ("done", "")
@@ -272,8 +272,23 @@ def test_a_bad_row_fails_alone(inputs, tmp_path, capsys):
     assert "no points for frame 12345" in status["late.png"][1]
     assert not (out / "good.mp4").exists() and not (out / "lost.mp4").exists()
     assert part_files(out) == []
-    summary = capsys.readouterr().out.strip().splitlines()[-1]
-    assert summary.endswith(tuple("0123456789s")) and "2 done, 3 failed, 1 skipped" in summary
+    printed = capsys.readouterr()
+    summary = printed.out.strip().splitlines()[-1]
+    assert summary.endswith(" s") and "6 jobs: 2 done, 3 failed, 1 skipped" in summary
+    assert "bad-row.csv row 3, column options: --lambda" in printed.err  # said before it runs
+    assert "row 6 failed: " in printed.err and "frames" in printed.err  # and the bars
+
+
+def test_the_engine_options_are_checked(inputs, tmp_path):
+    jobs = write_jobs(inputs, [f"build,actor.mp4,m.fdm,,,{FAST}"], "engine.csv")
+    with pytest.raises(InputError, match="--scheduler or --workers, not both"):
+        run_batch(jobs, tmp_path, scheduler="tcp://127.0.0.1:1", workers=2)
+    with pytest.raises(InputError, match="--workers must be a whole number from 1"):
+        run_batch(jobs, tmp_path, workers=0)
+    (tmp_path / "file").write_text("")
+    with pytest.raises(InputError, match="exists and is not a folder"):
+        run_batch(jobs, tmp_path / "file")
+    assert not (tmp_path / "results.csv").exists()
 
 
 class KillOnce(distributed.WorkerPlugin):
