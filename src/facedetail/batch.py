@@ -828,7 +828,7 @@ def _complete(job: Job, entry: dict | None) -> bool:
         return False
 
 
-def _clean_temporaries(job: Job, run_token: str | None = None) -> None:
+def _clean_temporaries(job: Job) -> None:
     """Remove what a killed task left beside the output (its temporary names only)."""
     out = job.output
     folder = out.parent
@@ -960,7 +960,7 @@ def _spec(job: Job, token: str) -> _Spec:
     )
 
 
-def _submit(client, job: Job, deps: list, workers: list[str], token: str) -> dict:
+def _submit(client, job: Job, workers: list[str], token: str) -> dict:
     """Submit one job's tasks; the futures by role.
 
     An animation's frame ranges are dealt out over ``workers`` in turn (a loose
@@ -974,9 +974,9 @@ def _submit(client, job: Job, deps: list, workers: list[str], token: str) -> dic
     opts = {"retries": RETRIES, "pure": False}
     if job.kind != "animate":
         fn = {"build": build_task, "synthesize": synthesize_task, "evaluate": evaluate_task}
-        final = client.submit(fn[job.kind], spec, *deps, key=f"{job.kind}-{key}", **opts)
+        final = client.submit(fn[job.kind], spec, key=f"{job.kind}-{key}", **opts)
         return {"final": final, "chunks": [], "summary": None}
-    planned = client.submit(plan_task, spec, *deps, key=f"plan-{key}", **opts)
+    planned = client.submit(plan_task, spec, key=f"plan-{key}", **opts)
     summary = client.submit(summary_task, spec, planned, key=f"summary-{key}", **opts)
     chunks = [
         client.submit(
@@ -1184,7 +1184,7 @@ def _run_graph(client, pending, by_row, outcomes, manifest, outdir, bar, token) 
             states = [outcomes[d].status for d in job.depends]
             if all(s in ("done", "skipped (complete)") for s in states):
                 del waiting[row]
-                futures = _submit(client, job, [], workers, token)
+                futures = _submit(client, job, workers, token)
                 role[futures["final"]] = (row, "final")
                 if futures["summary"] is not None:
                     role[futures["summary"]] = (row, "summary")
