@@ -265,24 +265,17 @@ def _check_output(job: Job) -> None:
     kind = "file" if SUFFIXES[job.kind] else "dir"
     inputs = job.inputs()
     out = job.output
-    if kind == "file" and out.is_file():
-        # An existing file is replaced; check_output (0.2.0) refuses it as a parent
-        # that is a file, so check the same-file rule here and the rest on its folder.
-        for inp in inputs:
-            if inp.exists() and os.path.samefile(out, inp):
-                raise InputError(
-                    f"{out}: is the input {inp} (the same file); writing it would destroy "
-                    f"the input: choose another {WHAT[job.kind]} name"
-                )
-        probe = out.with_name(f".{out.stem[:100]}.{secrets.token_hex(4)}.probe{out.suffix}")
-        check_output(probe, inputs, SUFFIXES[job.kind], WHAT[job.kind], kind)
-        return
     check_output(out, inputs, SUFFIXES[job.kind], WHAT[job.kind], kind)
 
 
 def _settings(job: Job) -> dict:
     """Validate the options the way the command does; the objects the library takes."""
-    from .cli import _anim_settings, _build_config, _synth_settings
+    from .options import (
+        animation_settings,
+        build_settings,
+        evaluation_config,
+        synthesis_settings,
+    )
 
     args, kind = job.args, job.kind
     for dest, why in REFUSED.get(kind, {}).items():
@@ -291,25 +284,20 @@ def _settings(job: Job) -> dict:
     if kind in ("build", "evaluate"):
         if args.points and args.smooth is not None:
             raise InputError("--smooth applies to dlib's tracking, not to the points of --points")
-        config, choice = _build_config(args)
+        config, choice = build_settings(args)
         settings = {"config": config, "choice": choice}
         if kind == "evaluate":
-            from .evaluation import EvaluationConfig
-
-            modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
-            evaluation = EvaluationConfig(modes, args.min_gap, args.max_frames, not args.no_flicker)
-            evaluation.validate()
             settings |= {
-                "evaluation": evaluation,
-                "synthesis": _synth_settings(args),
-                "animation": _anim_settings(args),
+                "evaluation": evaluation_config(args),
+                "synthesis": synthesis_settings(args),
+                "animation": animation_settings(args),
             }
         return settings
     if kind == "synthesize":
         if args.smooth is not None:
             raise InputError("--smooth applies to dlib's tracking, not to a point file")
-        return {"synthesis": _synth_settings(args)}
-    return {"synthesis": _synth_settings(args), "animation": _anim_settings(args)}
+        return {"synthesis": synthesis_settings(args)}
+    return {"synthesis": synthesis_settings(args), "animation": animation_settings(args)}
 
 
 def _check_job(job: Job, ref, made: set[Path]) -> None:

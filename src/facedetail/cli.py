@@ -15,13 +15,18 @@ import sys
 import time
 import warnings
 from collections.abc import Iterable, Sequence
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
-from .options import parser
+from .options import (
+    animation_settings,
+    build_settings,
+    evaluation_config,
+    parser,
+    synthesis_settings,
+)
 
 __all__ = ["main"]
 
@@ -85,37 +90,6 @@ def _source_track(args, source):
     return track, note
 
 
-def _build_config(args):
-    from .actor import BuildConfig, PrototypeChoice
-
-    config = BuildConfig(
-        **{f.name: getattr(args, f.name) for f in fields(BuildConfig) if hasattr(args, f.name)}
-    )
-    frames = tuple(t.strip() for t in args.frames.split(",") if t.strip()) if args.frames else None
-    choice = PrototypeChoice(args.prototypes, frames, args.neutral)
-    config.validate()
-    choice.validate()
-    return config, choice
-
-
-def _synth_settings(args):
-    from .synthesis import SynthesisSettings
-
-    settings = SynthesisSettings(
-        auto_threshold=args.auto_threshold, min_points=args.min_points, warp_step=args.warp_step
-    )
-    settings.validate()
-    return settings
-
-
-def _anim_settings(args):
-    from .animation import AnimationSettings
-
-    settings = AnimationSettings(lam=args.lam, hold=args.hold, fade=args.fade)
-    settings.validate()
-    return settings
-
-
 def cmd_track(args) -> int:
     from .io import open_source, write_points
     from .tracking import check_smooth
@@ -143,7 +117,7 @@ def cmd_build(args) -> int:
     from .model_file import save_model
 
     out = _outputs(args.output, [args.input, args.points], (".fdm",), "the model file")
-    config, choice = _build_config(args)
+    config, choice = build_settings(args)
     t0 = time.perf_counter()
     source = open_source(args.input)
     track, _ = _source_track(args, source)
@@ -203,7 +177,7 @@ def cmd_synthesize(args) -> int:
         (".png", ".jpg", ".jpeg"),
         "the output image",
     )
-    settings = _synth_settings(args)
+    settings = synthesis_settings(args)
     if bool(args.points) == bool(args.source):
         raise InputError("give the target points with --points FILE or --from VIDEO")
     if args.points and args.smooth is not None:
@@ -248,7 +222,7 @@ def cmd_animate(args) -> int:
         if args.frames_dir
         else None
     )
-    settings, anim = _synth_settings(args), _anim_settings(args)
+    settings, anim = synthesis_settings(args), animation_settings(args)
     model = load_model(args.model)
     drive = load_drive(
         args.drive,
@@ -287,17 +261,15 @@ def _also_png(frames, folder: Path):
 
 def cmd_evaluate(args) -> int:
     from .actor import build_from_track
-    from .evaluation import METRICS, EvaluationConfig, run_evaluation
+    from .evaluation import METRICS, run_evaluation
     from .io import atomic_dir, open_source
     from .report import write_report
     from .synthesis import Synthesizer
 
     out = _outputs(args.output, [args.input, args.points], None, "the report folder")
-    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
-    config = EvaluationConfig(modes, args.min_gap, args.max_frames, not args.no_flicker)
-    config.validate()
-    build, choice = _build_config(args)
-    settings, anim = _synth_settings(args), _anim_settings(args)
+    config = evaluation_config(args)
+    build, choice = build_settings(args)
+    settings, anim = synthesis_settings(args), animation_settings(args)
     source = open_source(args.input)
     track, note = _source_track(args, source)
     _missing(source.names, track.found, source.path, "not evaluated")
@@ -322,7 +294,7 @@ def cmd_evaluate(args) -> int:
         f"{model.n_prototypes} prototypes, {model.n_regions} regions, {report['seconds']} s; means:"
     )
     print(f"{'mode':<15}" + "".join(f"{c:>12}" for c in METRICS))
-    for mode in modes:
+    for mode in config.modes:
         row = summary[mode]
         print(
             f"{mode:<15}"
@@ -382,6 +354,12 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_batch(args) -> int:
+    from .batch import run_batch
+
+    return run_batch(args.jobs, args.output, args.scheduler, args.workers, progress=not args.quiet)
+
+
 def cmd_studio(args) -> int:
     from .studio import serve
 
@@ -396,6 +374,7 @@ _RUN = {
     "synthesize": cmd_synthesize,
     "animate": cmd_animate,
     "evaluate": cmd_evaluate,
+    "batch": cmd_batch,
     "demo": cmd_demo,
     "studio": cmd_studio,
 }

@@ -14,7 +14,14 @@ from dataclasses import fields
 
 from . import __version__
 
-__all__ = ["COMMANDS", "parser"]
+__all__ = [
+    "COMMANDS",
+    "animation_settings",
+    "build_settings",
+    "evaluation_config",
+    "parser",
+    "synthesis_settings",
+]
 
 
 def _defaults(cls) -> dict:
@@ -256,6 +263,23 @@ COMMANDS = {
         "folder for report.json, report.md and pictures (replaced whole)",
         lambda: _build_rows() + _evaluate_rows() + _synthesis_rows(),
     ),
+    "batch": (
+        "run a jobs file (builds, animations, syntheses, evaluations) on a Dask cluster",
+        "JOBS",
+        "folder for relative outputs, manifest.json and results.csv",
+        lambda: [
+            (
+                "--workers",
+                "worker processes of the local cluster (default: the cores)",
+                {"type": int, "metavar": "N"},
+            ),
+            (
+                "--scheduler",
+                "address of a running Dask scheduler to use instead, tcp://HOST:8786",
+                {"metavar": "ADDRESS"},
+            ),
+        ],
+    ),
     "demo": (
         "run the whole job on a synthetic actor (no data needed)",
         None,
@@ -306,3 +330,45 @@ def parser() -> argparse.ArgumentParser:
         c.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
         c.set_defaults(points=None)
     return p
+
+
+# ------------------------------------------------------------- parsed options -> settings
+def build_settings(args: argparse.Namespace):
+    """``BuildConfig`` and ``PrototypeChoice`` from build's or evaluate's options, validated."""
+    from .actor import BuildConfig, PrototypeChoice
+
+    config = BuildConfig(
+        **{f.name: getattr(args, f.name) for f in fields(BuildConfig) if hasattr(args, f.name)}
+    )
+    frames = tuple(t.strip() for t in args.frames.split(",") if t.strip()) if args.frames else None
+    choice = PrototypeChoice(args.prototypes, frames, args.neutral)
+    config.validate()
+    choice.validate()
+    return config, choice
+
+
+def synthesis_settings(args: argparse.Namespace):
+    """``SynthesisSettings`` from the synthesis options, validated."""
+    from .synthesis import SynthesisSettings
+
+    settings = SynthesisSettings(
+        auto_threshold=args.auto_threshold, min_points=args.min_points, warp_step=args.warp_step
+    )
+    return settings.validate()
+
+
+def animation_settings(args: argparse.Namespace):
+    """``AnimationSettings`` from --lambda, --hold and --fade, validated."""
+    from .animation import AnimationSettings
+
+    return AnimationSettings(lam=args.lam, hold=args.hold, fade=args.fade).validate()
+
+
+def evaluation_config(args: argparse.Namespace):
+    """``EvaluationConfig`` from evaluate's options, validated."""
+    from .evaluation import EvaluationConfig
+
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    config = EvaluationConfig(modes, args.min_gap, args.max_frames, not args.no_flicker)
+    config.validate()
+    return config
