@@ -31,5 +31,5 @@ def test_demo_runs_the_whole_job_without_data(tmp_path, capsys):
 
 def test_demo_refuses_a_size_too_small(tmp_path, capsys):
     assert main(["demo", "-o", str(tmp_path / "d"), "--size", "16"]) == 2
-    assert "demo needs --size >= 128" in capsys.readouterr().err
+    assert "demo needs --size from 128 to 2048" in capsys.readouterr().err
     assert not (tmp_path / "d").exists()

@@ -23,17 +23,39 @@ The public API, stage by stage:
 
 __version__ = "0.2.0"
 
-from .actor import ActorModel, BuildConfig, PrototypeChoice, build_actor_model, build_from_track
-from .animation import AnimationSettings, Plan, animate, plan, render, retarget
-from .driving import Drive, load_drive
-from .errors import ClampWarning, InputError
-from .evaluation import EvaluationConfig, EvaluationResult, run_evaluation
-from .io import FrameSource, Track, open_source, read_track, write_points
-from .landmarks import PointScheme, scheme_for
-from .model_file import load_model, save_model
-from .pyramid import SteerablePyramid
-from .synthesis import MODES, Mode, SynthesisSettings, Synthesizer
-from .tracking import DlibTracker, Tracker, track_frames, track_source
+# The public names, by the module that defines them.  They are imported on first use
+# (PEP 562): ``import facedetail`` stays cheap, so a command line that is interrupted while
+# numba and OpenCV load can still say so in one line.
+_PUBLIC = {
+    "actor": ("ActorModel", "BuildConfig", "PrototypeChoice", "build_actor_model",
+              "build_from_track"),
+    "animation": ("AnimationSettings", "Plan", "animate", "plan", "render", "retarget"),
+    "driving": ("Drive", "load_drive"),
+    "errors": ("ClampWarning", "InputError"),
+    "evaluation": ("EvaluationConfig", "EvaluationResult", "run_evaluation"),
+    "io": ("FrameSource", "Track", "open_source", "read_track", "write_points"),
+    "landmarks": ("PointScheme", "scheme_for"),
+    "model_file": ("load_model", "save_model"),
+    "pyramid": ("SteerablePyramid",),
+    "synthesis": ("MODES", "Mode", "SynthesisSettings", "Synthesizer"),
+    "tracking": ("DlibTracker", "Tracker", "track_frames", "track_source"),
+}  # fmt: skip
+_WHERE = {name: module for module, names in _PUBLIC.items() for name in names}
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module 'facedetail' has no attribute {name!r}")
+    from importlib import import_module
+
+    value = getattr(import_module(f".{_WHERE[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_WHERE])
+
 
 __all__ = [
     "MODES",

@@ -17,8 +17,6 @@ import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-import numpy as np
-
 from .errors import InputError
 from .options import (
     animation_settings,
@@ -29,6 +27,12 @@ from .options import (
 )
 
 __all__ = ["main"]
+
+
+def _median(values):
+    import numpy as np
+
+    return np.median(values)
 
 
 def _progress(quiet: bool):
@@ -49,7 +53,7 @@ def _say(message: str) -> None:
     print(f"facedetail: {message}", file=sys.stderr)
 
 
-def _missing(names: Sequence[str], found: np.ndarray, path, what: str) -> None:
+def _missing(names: Sequence[str], found, path, what: str) -> None:
     """Name the frames without a (whole) face, or refuse a clip that has none."""
     from .tracking import frames_named
 
@@ -94,7 +98,7 @@ def cmd_track(args) -> int:
     from .io import open_source, write_points
     from .tracking import check_smooth
 
-    out = _outputs(args.output, [args.input], (".npz", ".csv", ".json"), "the track file")
+    out = _outputs(args.output, [args.input], (".npz", ".csv", ".json"), "track file")
     t0 = time.perf_counter()
     source = open_source(args.input)
     smooth = check_smooth(args.smooth, source.kind)
@@ -116,7 +120,7 @@ def cmd_build(args) -> int:
     from .io import open_source
     from .model_file import save_model
 
-    out = _outputs(args.output, [args.input, args.points], (".fdm",), "the model file")
+    out = _outputs(args.output, [args.input, args.points], (".fdm",), "model file")
     config, choice = build_settings(args)
     t0 = time.perf_counter()
     source = open_source(args.input)
@@ -142,7 +146,7 @@ def cmd_inspect(args) -> int:
     from .io import atomic_dir
     from .model_file import load_model
 
-    out = _outputs(args.output, [args.model], None, "the picture folder")
+    out = _outputs(args.output, [args.model], None, "inspection")
     model = load_model(args.model)
     extra = {}
     figure = reference_picture(model)
@@ -175,32 +179,36 @@ def cmd_synthesize(args) -> int:
         args.output,
         [args.model, args.points, args.source],
         (".png", ".jpg", ".jpeg"),
-        "the output image",
+        "output image",
     )
     settings = synthesis_settings(args)
     if bool(args.points) == bool(args.source):
         raise InputError("give the target points with --points FILE or --from VIDEO")
+    if args.compare and not args.source:
+        raise InputError("--compare needs --from VIDEO: with --points there is no real frame")
     if args.points and args.smooth is not None:
         raise InputError("--smooth applies to dlib's tracking of --from, not to --points")
     model = load_model(args.model)
     real = None
     if args.points:
-        points = target_from_file(args.points, args.frame)
+        points = target_from_file(args.points, args.frame, model)
     else:
         source = open_source(args.source)
         points, real = track_around(source, args.frame or 0, args.smooth)
-    check_point_count(points, model, "the target")
+        check_point_count(points, model, str(args.source))
     t0 = time.perf_counter()
     image, sel = Synthesizer(model, settings).synthesize(points, args.mode)
     dt = time.perf_counter() - t0
     compare = args.compare and real is not None
     if compare:
+        import numpy as np
+
         image = np.concatenate([pose_normalized(model, real, points), image], axis=1)
     write_image(out, image)
     modes = {m: sel.modes.count(m) for m in dict.fromkeys(sel.modes)}
     print(
         f"{out}: mode {args.mode} ({', '.join(f'{v} {k}' for k, v in modes.items())} "
-        f"regions), largest weight per region {np.median(sel.weights.max(1)):.2f} "
+        f"regions), largest weight per region {float(_median(sel.weights.max(1))):.2f} "
         f"(median), points missed by {sel.residual.mean():.2f} px RMS; {dt * 1e3:.0f} ms"
         + ("; left: the real frame, right: synthesized" if compare else "")
     )
@@ -214,11 +222,10 @@ def cmd_animate(args) -> int:
     from .model_file import load_model
     from .synthesis import Synthesizer
 
-    out = _outputs(
-        args.output, [args.model, args.drive], (".mp4", ".mov", ".mkv"), "the output video"
-    )
+    out = _outputs(args.output, [args.model, args.drive], (".mp4", ".mov", ".mkv"), "output video")
+    # The frames folder must not hold or be the video either (checked now, not after the work).
     frames_dir = (
-        _outputs(args.frames_dir, [args.model, args.drive], None, "--frames-dir")
+        _outputs(args.frames_dir, [args.model, args.drive, out], None, "frames")
         if args.frames_dir
         else None
     )
@@ -252,10 +259,10 @@ def cmd_animate(args) -> int:
 
 def _also_png(frames, folder: Path):
     """Pass frames through, writing each as a PNG into ``folder`` too."""
-    import imageio.v3 as iio
+    from .io import write_image
 
     for i, frame in enumerate(frames):
-        iio.imwrite(folder / f"frame_{i:05d}.png", frame, extension=".png")
+        write_image(folder / f"frame_{i:05d}.png", frame)
         yield frame
 
 
@@ -266,7 +273,7 @@ def cmd_evaluate(args) -> int:
     from .report import write_report
     from .synthesis import Synthesizer
 
-    out = _outputs(args.output, [args.input, args.points], None, "the report folder")
+    out = _outputs(args.output, [args.input, args.points], None, "report")
     config = evaluation_config(args)
     build, choice = build_settings(args)
     settings, anim = synthesis_settings(args), animation_settings(args)
@@ -307,11 +314,15 @@ def cmd_evaluate(args) -> int:
 
 def cmd_demo(args) -> int:
     """The whole job on the synthetic actor: no data needed."""
-    from .synthetic import MIN_SIZE, write_demo_inputs
+    from .synthetic import MAX_FRAMES, MAX_SIZE, MIN_FRAMES, MIN_SIZE, write_demo_inputs
 
-    if args.size < MIN_SIZE or args.frames < 24:
-        raise InputError(f"demo needs --size >= {MIN_SIZE} and --frames >= 24")
+    if not (MIN_SIZE <= args.size <= MAX_SIZE and MIN_FRAMES <= args.frames <= MAX_FRAMES):
+        raise InputError(
+            f"demo needs --size from {MIN_SIZE} to {MAX_SIZE} and --frames from {MIN_FRAMES} "
+            f"to {MAX_FRAMES}"
+        )
     out = Path(args.output)
+    _outputs(out / "actor.fdm", [], (".fdm",), "demo model")  # the folder can be written
     t0 = time.perf_counter()
     print(
         f"facedetail demo: a synthetic actor ({args.frames} frames, {args.size} px), "
@@ -398,6 +409,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as exc:
         print(f"facedetail: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # stdout closed early (`| head`): the outputs are complete
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP as io.Terminated
         print(f"facedetail: {exc or 'interrupted'}; nothing half-written left", file=sys.stderr)
         return getattr(exc, "exit_code", 130)

@@ -21,6 +21,7 @@ __all__ = [
     "POINT_SUFFIXES",
     "Drive",
     "Retarget",
+    "check_in_actor_frame",
     "check_point_count",
     "load_drive",
     "target_from_file",
@@ -40,8 +41,35 @@ def check_point_count(points: np.ndarray, model: ActorModel, what: str) -> None:
         )
 
 
-def target_from_file(path: str | os.PathLike, frame: int | None = None) -> np.ndarray:
+def check_in_actor_frame(track, model: ActorModel, path) -> None:
+    """Refuse points meant for the actor's own frames that cannot be: another frame size
+    recorded in the file, a point count other than the model's, or a point outside the frame.
+    """
+    from .tracking import inside_frame
+
+    check_point_count(track.points, model, str(path))
+    h, w = model.frame_size
+    if track.frame_size is not None and tuple(track.frame_size) != (h, w):
+        fh, fw = track.frame_size
+        raise InputError(
+            f"{path}: the points are for {fw}x{fh} frames, but the model's are {w}x{h} "
+            "(a track of another clip? retarget it with --retarget yes)"
+        )
+    for row in np.flatnonzero(track.found):
+        if not inside_frame(track.points[row], (h, w)):
+            raise InputError(
+                f"{path}: frame {int(track.frames[row])} has points outside the model's "
+                f"{w}x{h} frame"
+            )
+
+
+def target_from_file(
+    path: str | os.PathLike, frame: int | None = None, model: ActorModel | None = None
+) -> np.ndarray:
     """One frame's points from a point file (the only frame, or the row of video ``frame``).
+
+    With ``model``, the file is checked to be in the actor's frame
+    (:func:`check_in_actor_frame`).
 
     Raises
     ------
@@ -51,6 +79,8 @@ def target_from_file(path: str | os.PathLike, frame: int | None = None) -> np.nd
     from .io import read_track
 
     track = read_track(path)
+    if model is not None:
+        check_in_actor_frame(track, model, path)
     rows = np.flatnonzero(track.found)
     if frame is None:
         if len(rows) != 1:
@@ -158,14 +188,15 @@ def load_drive(
     found = track.found
     if not found.any():
         raise InputError(f"{path}: no face found in any of its {len(found)} frames")
-    points = track.points if found.all() else interpolate_missing(track.points, found)
+    if not 0 <= driver_neutral < len(found):
+        raise InputError(
+            f"--driver-neutral {driver_neutral} is out of range: {path} has {len(found)} frames"
+        )
     do_retarget = {"yes": True, "no": False, "auto": not own}[retarget]
+    if not do_retarget:
+        check_in_actor_frame(track, model, path)
+    points = track.points if found.all() else interpolate_missing(track.points, found)
     if do_retarget:
-        if not 0 <= driver_neutral < len(points):
-            raise InputError(
-                f"--driver-neutral {driver_neutral} is out of range: {path} has "
-                f"{len(points)} frames"
-            )
         if not found[driver_neutral]:
             raise InputError(f"--driver-neutral: {path} has no face in frame {driver_neutral}")
         points = apply_retarget(points, driver_neutral, model.points[0], model.scheme)

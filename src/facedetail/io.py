@@ -141,6 +141,14 @@ class Terminated(KeyboardInterrupt):
         return 128 + self.signum
 
 
+#: Signals besides SIGTERM and SIGINT whose default action ends the process: each is turned
+#: into :class:`Terminated` too, so that no signal that ends facedetail leaves a temporary.
+_ENDING_SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGHUP", "SIGQUIT", "SIGUSR1", "SIGUSR2")
+    if hasattr(signal, name)
+)  # fmt: skip
+
+
 class _SignalState:
     installed = 0
     raised = False
@@ -163,7 +171,7 @@ def _on_signal(signum: int, _frame) -> None:
 
 @contextlib.contextmanager
 def terminate_on_signals() -> Iterator[None]:
-    """Turn SIGTERM, SIGHUP and SIGINT into :class:`Terminated` while inside.
+    """Turn SIGTERM, SIGHUP, SIGQUIT, SIGUSR1/2 and SIGINT into :class:`Terminated` inside.
 
     Python dies on SIGTERM and SIGHUP without running ``finally`` blocks,
     which left a temporary file behind per kill; as an exception, the
@@ -183,7 +191,7 @@ def terminate_on_signals() -> Iterator[None]:
         yield
         return
     previous: dict[int, object] = {}
-    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None), signal.SIGINT):
+    for sig in (signal.SIGTERM, signal.SIGINT, *_ENDING_SIGNALS):
         if sig is None:
             continue
         current = signal.getsignal(sig)
@@ -337,7 +345,8 @@ def _replaceable_folder_error(folder: Path, shown: Path) -> InputError | None:
     if not names or OUTPUT_MARKER in names:
         return None
     return InputError(
-        f"{shown}: the folder exists and holds {len(names)} entries facedetail did not "
+        f"{shown}: the folder exists and holds {len(names)} "
+        f"{'entry' if len(names) == 1 else 'entries'} facedetail did not "
         f"write (e.g. {names[0]}); remove it or choose another folder"
     )
 
@@ -388,7 +397,10 @@ def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
         if tmp is None:
             raise InputError(f"{target}: no free temporary name beside it")
         (tmp / OUTPUT_MARKER).write_text("written by facedetail: may be replaced by it\n")
-        yield tmp
+        try:
+            yield tmp
+        except InputError as exc:  # a file inside failed: name the output, not the temporary
+            raise InputError(str(exc).replace(str(tmp), str(target))) from None
         with _deferred_signals():
             err = _replaceable_folder_error(final, target)
             if err is not None:
@@ -412,6 +424,20 @@ def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
                 os.rename(aside, final)  # put the old folder back
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def not_a_file(path: Path) -> str:
+    """Why an input that must be a regular file is not one: missing, a folder, a device..."""
+    try:
+        if path.is_dir():
+            return "is a folder, not a file"
+        if os.path.lexists(path) and not path.exists():
+            return "is a broken symbolic link"
+        if path.exists():
+            return "is not a regular file"
+    except OSError as exc:  # a symbolic link loop, say
+        return os.strerror(exc.errno or 0).lower()
+    return "no such file"
 
 
 def _nearest_existing(path: Path) -> Path:
@@ -1109,7 +1135,7 @@ def read_track(path: str | os.PathLike) -> Track:
     """
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"{path}: no such file")
+        raise InputError(f"{path}: {not_a_file(path)}")
     suffix = path.suffix.lower()
     try:
         if suffix == ".csv":

@@ -223,7 +223,10 @@ def load_model(path: str | os.PathLike) -> ActorModel:
     path = Path(path)
     name = str(path)
     if not path.is_file():
-        raise InputError(f"{name}: no such model file")
+        from .io import not_a_file
+
+        reason = not_a_file(path)
+        raise InputError(f"{name}: {'no such model file' if reason == 'no such file' else reason}")
     if path.stat().st_size == 0:
         raise InputError(f"{name}: not a facedetail model (the file is empty, 0 bytes)")
     with _reading(name):

@@ -24,7 +24,16 @@ from scipy.spatial import Delaunay
 
 from .landmarks import scheme_for
 
-__all__ = ["EXPRESSIONS", "MIN_SIZE", "SyntheticActor", "synthetic_clip", "write_demo_inputs"]
+__all__ = [
+    "EXPRESSIONS",
+    "MAX_FRAMES",
+    "MAX_SIZE",
+    "MIN_FRAMES",
+    "MIN_SIZE",
+    "SyntheticActor",
+    "synthetic_clip",
+    "write_demo_inputs",
+]
 
 #: Expression parameters (0 = neutral): jaw opening 0..1, smile (+) / pucker (-) -1..1,
 #: brow raise (+) / frown (-) -1..1, eye closing 0..1.
@@ -395,6 +404,10 @@ def synthetic_clip(
 
 #: Smallest demo frame: the face canvas must hold the 64-tile grid and the pyramid.
 MIN_SIZE = 128
+#: Largest demo frame and clip: the clip is made in memory (120 frames at 2048² are 1.5 GB).
+MAX_SIZE = 2048
+#: Fewest and most demo frames: the demo chooses 12 prototypes and holds 16 frames out.
+MIN_FRAMES, MAX_FRAMES = 24, 1000
 
 
 def write_demo_inputs(out, n_frames: int = 120, size: int = 256) -> tuple[Path, Path, Path]:

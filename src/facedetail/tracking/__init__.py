@@ -253,13 +253,13 @@ def align_track(track, source, path: str | Path):
     """
     from ..io import Track, match_frame_size
 
+    match_frame_size(track, source, path)  # first: another clip's track says so plainly
     frames = np.asarray(track.frames)
     bad = [int(f) for f in frames if not 0 <= f < len(source)]
     if bad:
         raise InputError(
             f"{path}: frame {bad[0]} is out of range: {source.path} has {len(source)} frames"
         )
-    match_frame_size(track, source, path)
     _check_inside(track, source.size, path)
     _check_spikes(track, path)
     points = np.full((len(source), track.n_points, 2), np.nan)
