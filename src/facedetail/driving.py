@@ -7,28 +7,46 @@ reads, tracks, checks and retargets a drive the same way.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from ._types import Progress
 from .actor import ActorModel
+from .alignment import fit_similarity, invert_affine
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from .animation import Plan
+    from .io import AudioSource
+    from .synthesis import Synthesizer
 
 __all__ = [
     "POINT_SUFFIXES",
+    "POSES",
     "Drive",
+    "Pose",
     "Retarget",
     "check_point_count",
+    "check_side_by_side",
+    "driver_frames",
+    "driver_pose",
+    "frame_range",
     "load_drive",
+    "render_drive",
     "target_from_file",
 ]
 
 #: Suffixes read as point files (anything else is a video or image folder to track).
 POINT_SUFFIXES = (".npz", ".csv", ".json")
 Retarget = Literal["auto", "yes", "no"]
+#: ``neutral``: the head stays in the actor's neutral position; ``driver``: it follows
+#: the driver's in-plane head motion.
+Pose = Literal["neutral", "driver"]
+POSES = ("neutral", "driver")
 
 
 def check_point_count(points: np.ndarray, model: ActorModel, what: str) -> None:
@@ -77,6 +95,18 @@ class Drive:
     found : ndarray of bool, shape (T,)
         Where the driver had a face (elsewhere the points are interpolated).
     retargeted : bool
+    pose : ndarray, shape (T, 2, 3)
+        Per frame, the similarity from the actor's neutral framing (where
+        :func:`facedetail.animation.render` puts the head) to the driver's head
+        pose (:func:`driver_pose`); the identity with ``pose="neutral"``.
+        :func:`facedetail.composite.posed` applies it.
+    source : Path, optional
+        The driving video or image folder (None for a point file): the frames of
+        ``--side-by-side``.
+    span : range
+        The frames to render (``--start``/``--end``); the plan covers all of them.
+    audio : AudioSource, optional
+        The driving video's audio over ``span`` (None: no audio).
     """
 
     points: np.ndarray
@@ -84,6 +114,146 @@ class Drive:
     names: list[str]
     found: np.ndarray
     retargeted: bool
+    pose: np.ndarray | None = None
+    source: Path | None = None
+    span: range | None = None
+    audio: AudioSource | None = None
+    path: str = field(default="drive")
+
+    def __post_init__(self) -> None:
+        n = len(self.points)
+        if self.pose is None:
+            self.pose = np.broadcast_to(_IDENTITY, (n, 2, 3)).copy()
+        if self.span is None:
+            self.span = range(n)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.points)
+
+
+_IDENTITY = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The 2x3 affine ``a ∘ b`` (``b`` first)."""
+    out = a[:, :2] @ b
+    out[:, 2] += a[:, 2]
+    return out
+
+
+def driver_pose(
+    driver: np.ndarray, model: ActorModel, driver_neutral: int | None = None
+) -> np.ndarray:
+    """Per frame, the similarity taking the actor's neutral framing to the driver's head pose.
+
+    Fitted on the stable points (those that do not move with expression), as
+    the pose removal of synthesis and retargeting is, so that applying it to
+    a rendered frame (:func:`facedetail.composite.posed`) puts back exactly the
+    head motion that was taken out.
+
+    Parameters
+    ----------
+    driver : ndarray, shape (T, n_points, 2)
+        The driver's points as tracked (before retargeting).
+    model : ActorModel
+    driver_neutral : int, optional
+        None when the points are the actor's own (its clip, a marker file, or
+        ``--retarget no``): the pose of frame t is the inverse of
+        :meth:`ActorModel.pose_similarity`, the frame's own head position.
+        Otherwise the driver's neutral frame: the driver's motion relative
+        to it (``S_t``, from its neutral to frame t), carried into the
+        actor's frame by the similarity ``A`` between the two neutral faces,
+        ``A ∘ S_t ∘ A⁻¹`` (same rotation and scale as the driver's; its
+        translation turned and scaled like :func:`facedetail.animation.retarget`
+        turns the expression motion).
+
+    Returns
+    -------
+    ndarray, shape (T, 2, 3)
+
+    Example
+    -------
+    >>> pose = driver_pose(track.points, model)  # doctest: +SKIP
+    >>> frame = posed(render(synth, plan, t), pose[t])  # doctest: +SKIP
+    """
+    stable = list(model.scheme.stable)
+    driver = np.asarray(driver, dtype=np.float64)
+    if driver_neutral is None:
+        return np.stack([invert_affine(model.pose_similarity(p)) for p in driver])
+    base = driver[driver_neutral][stable]
+    to_actor = fit_similarity(base, model.points[0][stable])
+    from_actor = invert_affine(to_actor)
+    return np.stack(
+        [
+            _compose(to_actor, _compose(invert_affine(fit_similarity(p[stable], base)), from_actor))
+            for p in driver
+        ]
+    )
+
+
+def frame_range(
+    n_frames: int, start: int | None, end: int | None, what: str = "the drive"
+) -> range:
+    """The frames ``[start, end)`` of a drive of ``n_frames``, checked.
+
+    Parameters
+    ----------
+    n_frames : int
+    start, end : int, optional
+        First frame and one past the last (None: 0 and ``n_frames``).
+    what : str
+        The drive, for the message.
+
+    Returns
+    -------
+    range
+
+    Raises
+    ------
+    InputError
+        Naming the drive's frame count, for a start or end outside it or an
+        empty range.
+
+    Example
+    -------
+    >>> frame_range(100, 10, None)
+    range(10, 100)
+    """
+    lo = 0 if start is None else start
+    hi = n_frames if end is None else end
+    for flag, value in (("--start", start), ("--end", end)):
+        if value is not None and (
+            not isinstance(value, int | np.integer) or isinstance(value, bool)
+        ):
+            raise InputError(f"{flag} must be a whole frame number, got {value!r}")
+    if not 0 <= lo < n_frames:
+        raise InputError(
+            f"--start {lo} is out of range: {what} has {n_frames} frames (0..{n_frames - 1})"
+        )
+    if not 0 < hi <= n_frames:
+        raise InputError(
+            f"--end {hi} is out of range: {what} has {n_frames} frames (end at most {n_frames})"
+        )
+    if hi <= lo:
+        raise InputError(f"--end {hi} must be after --start {lo} (the end frame is not rendered)")
+    return range(int(lo), int(hi))
+
+
+def check_side_by_side(path: str | os.PathLike) -> None:
+    """Refuse ``--side-by-side`` for a point file (it has no frames to show).
+
+    Cheap (the name only): call it before any long work.
+
+    Example
+    -------
+    >>> check_side_by_side("drive.json")
+    Traceback (most recent call last):
+    ...
+    facedetail.errors.InputError: --side-by-side needs a driving video; drive.json is a point file
+    """
+    if Path(path).suffix.lower() in POINT_SUFFIXES:
+        raise InputError(f"--side-by-side needs a driving video; {Path(path).name} is a point file")
 
 
 def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
@@ -100,6 +270,11 @@ def load_drive(
     driver_neutral: int = 0,
     smooth: float | None = None,
     progress: Progress | None = None,
+    *,
+    pose: Pose = "neutral",
+    start: int | None = None,
+    end: int | None = None,
+    tracker=None,
 ) -> Drive:
     """Read or track a driving performance and turn it into the actor's target points.
 
@@ -118,6 +293,14 @@ def load_drive(
     smooth : float, optional
         Stabilization strength for a tracked video (:func:`facedetail.tracking.check_smooth`).
     progress : callable, optional
+    pose : {"neutral", "driver"}
+        ``driver``: :attr:`Drive.pose` follows the driver's head (:func:`driver_pose`).
+    start, end : int, optional
+        The frames to render, ``end`` exclusive (:attr:`Drive.span`); checked
+        before a video is tracked.  The whole drive is still read, so that a
+        plan over it renders these frames exactly as a full render would.
+    tracker : Tracker, optional
+        For a video: the landmark tracker (default dlib's).
 
     Returns
     -------
@@ -127,18 +310,23 @@ def load_drive(
     ------
     InputError
         For an unreadable drive, a point count other than the model's, no face
-        in any frame, a driver neutral out of range, or ``smooth`` with a point file.
+        in any frame, a driver neutral out of range, ``smooth`` with a point
+        file, an unknown pose, or a frame range outside the drive.
 
     Examples
     --------
-    >>> drive = load_drive("other.mp4", model)  # doctest: +SKIP
-    >>> frames = animate(Synthesizer(model), drive.points)  # doctest: +SKIP
+    >>> drive = load_drive("other.mp4", model, pose="driver", start=30)  # doctest: +SKIP
+    >>> p = plan(Synthesizer(model), drive.points)  # doctest: +SKIP
+    >>> frames = render_drive(synth, p, drive)  # doctest: +SKIP
     """
     from .animation import retarget as apply_retarget
-    from .io import open_source, read_track
+    from .io import audio_source, open_source, read_track
     from .tracking import interpolate_missing, track_source
 
+    if pose not in POSES:
+        raise InputError(f"--pose must be one of {', '.join(POSES)}, got {pose!r}")
     path = Path(path)
+    video = None
     if path.suffix.lower() in POINT_SUFFIXES:
         if smooth is not None:
             raise InputError(
@@ -146,20 +334,24 @@ def load_drive(
                 f"the points of {path.name}"
             )
         track = read_track(path)
+        span = frame_range(len(track.points), start, end, str(path))
         names = [f"row {i}" for i in range(len(track.points))]
         # A marker file is the actor's own motion; a track is when it tracked the model's clip.
         own = path.suffix.lower() != ".npz" or _same_file(track.source, model.source)
     else:
         source = open_source(path)
-        track = track_source(source, smooth, progress=progress)
+        span = frame_range(len(source), start, end, str(path))
+        track = track_source(source, smooth, tracker=tracker, progress=progress)
         names = source.names
         own = _same_file(source.path, model.source)
+        video = source.path
     check_point_count(track.points, model, str(path))
     found = track.found
     if not found.any():
         raise InputError(f"{path}: no face found in any of its {len(found)} frames")
     points = track.points if found.all() else interpolate_missing(track.points, found)
     do_retarget = {"yes": True, "no": False, "auto": not own}[retarget]
+    driven = points
     if do_retarget:
         if not 0 <= driver_neutral < len(points):
             raise InputError(
@@ -168,5 +360,116 @@ def load_drive(
             )
         if not found[driver_neutral]:
             raise InputError(f"--driver-neutral: {path} has no face in frame {driver_neutral}")
-        points = apply_retarget(points, driver_neutral, model.points[0], model.scheme)
-    return Drive(points, track.fps or 30.0, names, found, do_retarget)
+        driven = apply_retarget(points, driver_neutral, model.points[0], model.scheme)
+    head = None
+    if pose == "driver":
+        head = driver_pose(points, model, driver_neutral if do_retarget else None)
+    audio = None
+    if video is not None and video.is_file():
+        audio = audio_source(video, span.start, span.stop)
+    return Drive(
+        driven,
+        track.fps or 30.0,
+        names,
+        found,
+        do_retarget,
+        pose=head,
+        source=video,
+        span=span,
+        audio=audio,
+        path=str(path),
+    )
+
+
+def driver_frames(drive: Drive, span: range | None = None) -> Iterator[np.ndarray]:
+    """The driving video's frames over ``span`` (default :attr:`Drive.span`), in order.
+
+    Raises
+    ------
+    InputError
+        For a drive read from a point file (no frames to show).
+
+    Example
+    -------
+    >>> left = next(driver_frames(drive))  # doctest: +SKIP
+    """
+    from .io import open_source
+
+    if drive.source is None:
+        check_side_by_side(drive.path)
+        raise InputError(f"--side-by-side needs a driving video; {drive.path} has no frames")
+    span = drive.span if span is None else span
+    source = open_source(drive.source)
+    if len(source) != drive.n_frames:
+        raise InputError(
+            f"{drive.source}: has {len(source)} frames now, {drive.n_frames} when it was tracked"
+        )
+    if source.kind == "images":
+        for i in span:
+            yield source.read([i])[0]
+        return
+    for i, frame in enumerate(source.iter_frames()):
+        if i >= span.stop:
+            return
+        if i >= span.start:
+            yield frame
+
+
+def render_drive(
+    synth: Synthesizer,
+    plan: Plan,
+    drive: Drive,
+    side_by_side: bool = False,
+    progress: Progress | None = None,
+) -> Iterator[np.ndarray]:
+    """The output frames of a drive: :attr:`Drive.span` rendered, posed, beside the driver.
+
+    Frame t is ``posed(render(synth, plan, t), drive.pose[t])`` (and with
+    ``side_by_side`` the driver's frame t on its left): nothing depends on
+    the frames before it, so workers may split the span between them.
+
+    Parameters
+    ----------
+    synth : Synthesizer
+    plan : Plan
+        Made over the whole drive (:func:`facedetail.animation.plan` of ``drive.points``).
+    drive : Drive
+    side_by_side : bool
+        Driver | result (:func:`facedetail.composite.side_by_side`).
+    progress : callable, optional
+        Wraps the frame loop.
+
+    Yields
+    ------
+    ndarray, shape (H, W, 3), uint8
+
+    Raises
+    ------
+    InputError
+        ``side_by_side`` for a drive read from a point file (raised at the call).
+
+    Example
+    -------
+    >>> frames = render_drive(synth, p, drive, side_by_side=True)  # doctest: +SKIP
+    >>> write_video("out.mp4", frames, drive.fps, audio=drive.audio)  # doctest: +SKIP
+    """
+    if plan.n_frames != drive.n_frames:
+        raise ValueError(f"the plan has {plan.n_frames} frames, the drive {drive.n_frames}")
+    if side_by_side and drive.source is None:
+        check_side_by_side(drive.path)
+        raise InputError(f"--side-by-side needs a driving video; {drive.path} has no frames")
+    return _render_span(synth, plan, drive, side_by_side, progress)
+
+
+def _render_span(synth, plan, drive: Drive, side_by_side: bool, progress) -> Iterator[np.ndarray]:
+    from .animation import render
+    from .composite import posed
+    from .composite import side_by_side as beside
+
+    loop = drive.span if progress is None else progress(drive.span, "frames")
+    left = driver_frames(drive) if side_by_side else None
+    for t in loop:
+        frame = posed(render(synth, plan, t), drive.pose[t])
+        if left is not None:
+            frame = beside(next(left), frame)
+        yield frame

@@ -69,6 +69,7 @@ import threading
 import warnings
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
 from typing import Literal
 
@@ -82,11 +83,13 @@ __all__ = [
     "OUTPUT_MARKER",
     "TRACK_SUFFIXES",
     "VIDEO_OUTPUT_SUFFIXES",
+    "AudioSource",
     "FrameSource",
     "Terminated",
     "Track",
     "atomic_dir",
     "atomic_path",
+    "audio_source",
     "check_output",
     "match_frame_size",
     "open_source",
@@ -1248,13 +1251,271 @@ def write_points(path: str | os.PathLike, track: Track) -> None:
             )
 
 
+# --------------------------------------------------------------------------- video and audio
+
+
+@dataclass(frozen=True)
+class AudioSource:
+    """A span of a video's audio, to go into an output video (:func:`write_video`).
+
+    Attributes
+    ----------
+    path : Path
+        A video (or audio) file with at least one audio stream; the first is used.
+    start_time : float
+        Seconds from the file's first video frame (its presentation time) to
+        the start of the span: the output's time 0.
+    end_time : float, optional
+        Seconds from the first video frame to the end of the span (None: to
+        the end of the audio).
+
+    Example
+    -------
+    >>> AudioSource(Path("drive.mp4"), 1.0, 2.5).start_time
+    1.0
+    """
+
+    path: Path
+    start_time: float = 0.0
+    end_time: float | None = None
+
+
+def _frame_times(container) -> tuple[list[float], float]:
+    """Presentation times (s) of the first video stream's frames, relative to its first, and
+    the time its last frame ends.  From the packets (no decoding)."""
+    stream = container.streams.video[0]
+    tb = stream.time_base
+    stamps = []
+    last_end = 0.0
+    for packet in container.demux(stream):
+        if packet.size and packet.pts is not None:
+            stamps.append(packet.pts)
+    if not stamps:
+        return [], 0.0
+    stamps.sort()
+    first = stamps[0]
+    times = [float((s - first) * tb) for s in stamps]
+    step = times[-1] - times[-2] if len(times) > 1 else 1.0 / float(stream.average_rate or 30)
+    last_end = times[-1] + step
+    return times, last_end
+
+
+def audio_source(
+    path: str | os.PathLike, start: int = 0, end: int | None = None
+) -> AudioSource | None:
+    """The audio of video frames ``[start, end)`` of ``path``, or None if it has no audio.
+
+    The span is timed by the video's own frame times (its packets'
+    presentation times), so the audio stays in step with the frames even
+    when the first video frame is not at time 0.  An image folder or a point
+    file has no audio (None).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The driving video.
+    start, end : int
+        Frame indices, ``end`` exclusive (None: to the last frame).
+
+    Returns
+    -------
+    AudioSource or None
+
+    Raises
+    ------
+    InputError
+        If ``path`` is a file that cannot be opened as a video, or the span is
+        not within its frames.
+
+    Example
+    -------
+    >>> audio_source("/no/such/folder") is None
+    True
+    """
+    import av
+
+    path = Path(path)
+    if not path.is_file() or path.suffix.lower() in TRACK_SUFFIXES + IMAGE_SUFFIXES:
+        return None
+    try:
+        with av.open(str(path)) as container:
+            if not container.streams.audio:
+                return None
+            if not container.streams.video:  # an audio file: take times as they are
+                times, last_end = [], None
+            else:
+                times, last_end = _frame_times(container)
+    except av.FFmpegError as exc:
+        raise InputError(f"{path}: its audio cannot be read ({exc.__class__.__name__})") from None
+    if not times:
+        if start or end is not None:
+            raise InputError(f"{path}: has no video frames to time the span {start}..{end}")
+        return AudioSource(path, 0.0, None)
+    n = len(times)
+    stop = n if end is None else end
+    if not 0 <= start < stop <= n:
+        raise InputError(f"{path}: frames {start}..{stop} are not within its {n} frames")
+    return AudioSource(path, times[start], last_end if stop == n else times[stop])
+
+
+_AUDIO_FORMATS = {".mp4": "mp4", ".mov": "mov", ".mkv": "matroska"}
+
+
+class _Audio:
+    """Muxes a span of a file's audio into an output container, in step with the video.
+
+    The packets are copied unchanged when the output's container allows the
+    codec (AAC from a phone or camera does, into every output suffix);
+    otherwise the span is decoded and re-encoded as AAC at its own rate and
+    channel layout.
+    """
+
+    def __init__(self, container, source: AudioSource) -> None:
+        import av
+
+        self.source = source
+        try:
+            self.input = av.open(str(source.path))
+        except (av.FFmpegError, OSError) as exc:
+            raise InputError(f"{source.path}: its audio cannot be read ({exc})") from None
+        if not self.input.streams.audio:
+            self.input.close()
+            raise InputError(f"{source.path}: has no audio stream")
+        self.stream = self.input.streams.audio[0]
+        video = self.input.streams.video[0] if self.input.streams.video else None
+        v0 = 0.0
+        if video is not None and video.start_time is not None:
+            v0 = float(video.start_time * video.time_base)
+        self.lo = v0 + float(source.start_time)
+        self.hi = math.inf if source.end_time is None else v0 + float(source.end_time)
+        self.from_start = float(source.start_time) <= 0.0
+        name = self.stream.codec_context.name
+        self.pcm = name.startswith("pcm_")  # no overlap between packets: no priming needed
+        self.copied = name in container.supported_codecs
+        if self.copied:
+            self.out = container.add_stream_from_template(self.stream)
+            self.packets = self._copy()
+        else:
+            ctx = self.stream.codec_context
+            self.out = container.add_stream("aac", rate=ctx.sample_rate)
+            self.out.layout = ctx.layout.name
+            self.packets = self._encode()
+        self.pending = None
+
+    def _copy(self):
+        tb = self.stream.time_base
+        shift = round(self.lo / tb)
+        previous = None
+        started = False
+        for packet in self.input.demux(self.stream):
+            if not packet.size or packet.pts is None:
+                continue
+            t0 = float(packet.pts * tb)
+            t1 = float((packet.pts + (packet.duration or 0)) * tb)
+            if not self.from_start and t1 <= self.lo:
+                previous = packet
+                continue
+            if t0 >= self.hi:
+                break
+            if not started and previous is not None and not self.pcm:
+                # One packet before the cut primes the decoder (AAC frames overlap);
+                # at a negative time, the container's edit list keeps it silent.
+                yield self._moved(previous, shift)
+            started = True
+            if t1 > self.hi and packet.duration:  # the last one: ends where the span does
+                packet.duration = max(1, round(self.hi / tb) - packet.pts)
+            yield self._moved(packet, shift)
+
+    def _moved(self, packet, shift: int):
+        packet.pts -= shift
+        packet.dts = packet.pts if packet.dts is None else packet.dts - shift
+        packet.stream = self.out
+        return packet
+
+    def _encode(self):
+        import av
+
+        ctx = self.stream.codec_context
+        rate = ctx.sample_rate
+        resampler = av.AudioResampler(format="fltp", layout=ctx.layout.name, rate=rate)
+        fifo = av.AudioFifo()
+        written = 0
+
+        def drain(final: bool):
+            nonlocal written
+            size = self.out.codec_context.frame_size or 1024
+            while fifo.samples >= size or (final and fifo.samples):
+                frame = fifo.read(min(size, fifo.samples) if final else size)
+                frame.pts = written
+                frame.time_base = Fraction(1, rate)
+                written += frame.samples
+                yield from self.out.encode(frame)
+
+        for frame in self.input.decode(self.stream):
+            if frame.pts is None:
+                continue
+            t = float(frame.pts * frame.time_base)
+            n = frame.samples
+            a = max(0, round((self.lo - t) * rate))
+            b = min(n, round((self.hi - t) * rate)) if math.isfinite(self.hi) else n
+            if t >= self.hi:
+                break
+            if b <= a:
+                continue
+            if a > 0 or b < n:
+                frame = _cut_frame(frame, a, b)
+            for out in resampler.resample(frame):
+                out.pts = None
+                fifo.write(out)
+            yield from drain(False)
+        for out in resampler.resample(None):
+            out.pts = None
+            fifo.write(out)
+        yield from drain(True)
+        yield from self.out.encode(None)
+
+    def push(self, container, until: float) -> None:
+        """Mux every audio packet that starts before ``until`` seconds of the output."""
+        while True:
+            if self.pending is None:
+                self.pending = next(self.packets, None)
+                if self.pending is None:
+                    return
+            p = self.pending
+            if p.pts is not None and float(p.pts * p.time_base) >= until:
+                return
+            container.mux(p)
+            self.pending = None
+
+    def close(self) -> None:
+        self.input.close()
+
+
+def _cut_frame(frame, a: int, b: int):
+    """Samples ``[a, b)`` of an audio frame, as a new frame of the same format."""
+    import av
+
+    data = frame.to_ndarray()
+    if frame.format.is_planar:
+        data = data[:, a:b]
+    else:
+        ch = len(frame.layout.channels)
+        data = data[:, a * ch : b * ch]
+    out = av.AudioFrame.from_ndarray(
+        np.ascontiguousarray(data), format=frame.format.name, layout=frame.layout.name
+    )
+    out.sample_rate = frame.sample_rate
+    return out
+
+
 def write_video(
     path: str | os.PathLike,
     frames: Iterator[np.ndarray] | Sequence[np.ndarray],
     fps: float,
     crf: int = 16,
+    audio: AudioSource | None = None,
 ) -> int:
-    """Encode RGB uint8 frames as H.264 (yuv420p) with PyAV, atomically.
+    """Encode RGB uint8 frames as H.264 (yuv420p) with PyAV, atomically, with their sound.
 
     Parameters
     ----------
@@ -1265,6 +1526,12 @@ def write_video(
     fps : float
     crf : int
         x264 quality (lower is better; 16 is visually lossless for faces).
+    audio : AudioSource, optional
+        A span of another file's audio to go with the frames (its time 0 at
+        the first frame).  Its packets are copied unchanged when the output's
+        container allows the codec (AAC does, in every suffix here);
+        otherwise the span is re-encoded as AAC.  Audio and video packets
+        are interleaved by time as the frames come.
 
     Returns
     -------
@@ -1278,34 +1545,46 @@ def write_video(
     >>> write_video(out, [np.zeros((8, 8, 3), np.uint8)] * 2, 25.0)
     2
     """
-    from fractions import Fraction
-
     import av
 
-    if Path(path).suffix.lower() not in VIDEO_OUTPUT_SUFFIXES:
+    suffix = Path(path).suffix.lower()
+    if suffix not in VIDEO_OUTPUT_SUFFIXES:
         raise InputError(f"{path}: the video must end in {', '.join(VIDEO_OUTPUT_SUFFIXES)}")
     count = 0
-    with atomic_path(path) as tmp:
-        with av.open(str(tmp), mode="w", format=None) as container:
-            stream = None
-            for frame in frames:
-                frame = np.asarray(frame, dtype=np.uint8)
+    sound: _Audio | None = None
+    try:
+        with atomic_path(path) as tmp:
+            with av.open(str(tmp), mode="w", format=_AUDIO_FORMATS[suffix]) as container:
+                stream = None
+                for frame in frames:
+                    frame = np.asarray(frame, dtype=np.uint8)
+                    if stream is None:
+                        h, w = frame.shape[:2]
+                        stream = container.add_stream(
+                            "libx264", rate=Fraction(fps).limit_denominator(1001)
+                        )
+                        stream.width, stream.height = w + w % 2, h + h % 2
+                        stream.pix_fmt = "yuv420p"
+                        stream.options = {"crf": str(crf)}
+                        if audio is not None:
+                            sound = _Audio(container, audio)
+                    if frame.shape[0] % 2 or frame.shape[1] % 2:
+                        frame = np.pad(
+                            frame,
+                            ((0, frame.shape[0] % 2), (0, frame.shape[1] % 2), (0, 0)),
+                            "edge",
+                        )
+                    video_frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), "rgb24")
+                    container.mux(stream.encode(video_frame))
+                    count += 1
+                    if sound is not None:
+                        sound.push(container, count / fps)
                 if stream is None:
-                    h, w = frame.shape[:2]
-                    stream = container.add_stream(
-                        "libx264", rate=Fraction(fps).limit_denominator(1001)
-                    )
-                    stream.width, stream.height = w + w % 2, h + h % 2
-                    stream.pix_fmt = "yuv420p"
-                    stream.options = {"crf": str(crf)}
-                if frame.shape[0] % 2 or frame.shape[1] % 2:
-                    frame = np.pad(
-                        frame, ((0, frame.shape[0] % 2), (0, frame.shape[1] % 2), (0, 0)), "edge"
-                    )
-                video_frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), "rgb24")
-                container.mux(stream.encode(video_frame))
-                count += 1
-            if stream is None:
-                raise InputError(f"{path}: no frames to write")
-            container.mux(stream.encode(None))
+                    raise InputError(f"{path}: no frames to write")
+                container.mux(stream.encode(None))
+                if sound is not None:
+                    sound.push(container, math.inf)
+    finally:
+        if sound is not None:
+            sound.close()
     return count
