@@ -20,10 +20,20 @@ frame the mirror fills.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import cv2
 import numpy as np
 
-__all__ = ["IDENTITY", "hole_fraction", "posed", "side_by_side"]
+__all__ = ["FILLS", "IDENTITY", "Fill", "hole_fraction", "posed", "side_by_side"]
+
+Fill = Literal["blur", "reflect"]
+FILLS = ("blur", "reflect")
+#: Gaussian σ (px) of the blurred border fill: wide enough that a mirrored ear or
+#: shoulder is not recognisable, narrow enough to keep the background's colours.
+BLUR_SIGMA = 12.0
+#: Width (px) over which the blurred fill is blended into the moved frame.
+FEATHER = 6.0
 
 #: The similarity that does not move the frame (``pose="neutral"``).
 IDENTITY = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -31,13 +41,15 @@ IDENTITY = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 def _check_similarity(similarity: np.ndarray) -> np.ndarray:
     m = np.asarray(similarity, dtype=np.float64)
-    if m.shape != (2, 3) or not np.isfinite(m).all():
-        raise ValueError(f"a similarity is a finite 2x3 matrix, got shape {m.shape}")
+    if m.shape != (2, 3):
+        raise ValueError(f"a similarity is a 2x3 matrix, got shape {m.shape}")
+    if not np.isfinite(m).all():
+        raise ValueError("the similarity has a value that is not a number")
     return m
 
 
-def posed(frame: np.ndarray, similarity: np.ndarray) -> np.ndarray:
-    """The frame moved by ``similarity``, its uncovered border filled by mirroring.
+def posed(frame: np.ndarray, similarity: np.ndarray, fill: Fill = "blur") -> np.ndarray:
+    """The frame moved by ``similarity``, its uncovered border filled from the frame.
 
     Parameters
     ----------
@@ -46,6 +58,10 @@ def posed(frame: np.ndarray, similarity: np.ndarray) -> np.ndarray:
     similarity : ndarray, shape (2, 3)
         Maps neutral-frame coordinates to output coordinates (``out = M @ [x, y, 1]``),
         as :attr:`facedetail.driving.Drive.pose` holds it.
+    fill : {"blur", "reflect"}
+        How the uncovered border is filled: ``reflect`` mirrors the frame at
+        its edge; ``blur`` (default) blurs that mirror image, blended in over
+        a few pixels, so a wide strip shows no mirrored copy of the background.
 
     Returns
     -------
@@ -57,17 +73,37 @@ def posed(frame: np.ndarray, similarity: np.ndarray) -> np.ndarray:
     -------
     >>> img = np.zeros((4, 6, 3), np.uint8); img[:, 0] = 255
     >>> shift = np.array([[1.0, 0, 1], [0, 1.0, 0]])  # one pixel to the right
-    >>> posed(img, shift)[0, :, 0].tolist()  # column 0 mirrors column 1
+    >>> posed(img, shift, "reflect")[0, :, 0].tolist()  # column 0 mirrors column 1
     [0, 255, 0, 0, 0, 0]
     """
     m = _check_similarity(similarity)
     frame = np.asarray(frame)
     if np.array_equal(m, IDENTITY):
         return frame.copy()
+    if fill not in FILLS:
+        raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
     h, w = frame.shape[:2]
-    return cv2.warpAffine(
+    out = cv2.warpAffine(
         frame, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
     )
+    if fill == "reflect":
+        return out
+    covered = cv2.warpAffine(
+        np.ones((h, w), np.float32), m, (w, h), flags=cv2.INTER_LINEAR, borderValue=0.0
+    )
+    hole = covered < 1.0 - 1e-3
+    if not hole.any():
+        return out
+    # The blend reaches FEATHER px into the covered frame, so the edge of the moved
+    # frame is not a hard line; outside it only the blurred mirror shows.
+    alpha = cv2.GaussianBlur(hole.astype(np.float32), (0, 0), FEATHER / 2)
+    alpha = np.maximum(alpha, hole)[..., None]
+    # Blurred at a quarter of the size (then enlarged): the same look at 1/16 of the cost.
+    small = cv2.resize(out, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), BLUR_SIGMA / 4, borderType=cv2.BORDER_REFLECT_101)
+    blurred = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+    mixed = out + (blurred - out) * alpha
+    return np.clip(np.rint(mixed), 0, 255).astype(np.uint8)
 
 
 def hole_fraction(similarity: np.ndarray, size: tuple[int, int]) -> float:
