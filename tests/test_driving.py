@@ -1,0 +1,311 @@
+"""driving: head pose of a drive, frame ranges, side by side, and the drive's sound."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+import pytest
+from _synthetic_model import synthetic_model
+
+from facedetail.alignment import apply_affine, fit_similarity
+from facedetail.animation import plan, render
+from facedetail.composite import posed
+from facedetail.driving import (
+    check_side_by_side,
+    driver_pose,
+    frame_range,
+    load_drive,
+    render_drive,
+)
+from facedetail.errors import InputError
+from facedetail.io import AudioSource, audio_source, open_source, write_video
+from facedetail.synthesis import Synthesizer
+
+FPS = 30.0
+
+
+def _similarity(angle_deg: float, scale: float, tx: float, ty: float, centre) -> np.ndarray:
+    m = cv2.getRotationMatrix2D(tuple(float(c) for c in centre), angle_deg, scale)
+    m[:, 2] += (tx, ty)
+    return m
+
+
+def _write_points(path: Path, points: np.ndarray) -> Path:
+    path.write_text(json.dumps({"points": np.asarray(points).tolist(), "fps": FPS}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def synth():
+    return Synthesizer(synthetic_model().model)
+
+
+def _posed_points(points: np.ndarray, poses: list[np.ndarray]) -> np.ndarray:
+    return np.stack([apply_affine(m, p) for m, p in zip(poses, points, strict=True)])
+
+
+# ------------------------------------------------------------------ pose
+
+
+def test_own_points_pose_is_the_similarity_applied_to_them():
+    sm = synthetic_model()
+    model = sm.model
+    neutral = model.points[0]
+    poses = [
+        _similarity(a, s, tx, ty, neutral.mean(0))
+        for a, s, tx, ty in [(0, 1, 0, 0), (4, 1.05, 3, -2), (-6, 0.95, -5, 4)]
+    ]
+    points = _posed_points(np.stack([neutral] * 3), poses)
+    got = driver_pose(points, model)
+    assert np.allclose(got, np.stack(poses), atol=1e-9)
+
+
+def test_retargeted_pose_is_the_drivers_motion_carried_into_the_actor():
+    model = synthetic_model().model
+    actor = model.points[0]
+    stable = list(model.scheme.stable)
+    # A driver twice the actor's size, turned and elsewhere; it then moves its head.
+    to_driver = _similarity(20, 2.0, 40, -30, actor.mean(0))
+    base = apply_affine(to_driver, actor)
+    motion = [
+        _similarity(a, s, tx, ty, base.mean(0))
+        for a, s, tx, ty in [(0, 1, 0, 0), (5, 1.04, 8, 2), (-3, 0.97, -6, 10)]
+    ]
+    driver = _posed_points(np.stack([base] * 3), motion)
+    pose = driver_pose(driver, model, driver_neutral=0)
+    to_actor = fit_similarity(base[stable], actor[stable])
+    for t in range(3):
+        # The actor's neutral face, posed, lands on the driver's face seen in the actor's frame.
+        assert np.allclose(
+            apply_affine(pose[t], actor), apply_affine(to_actor, driver[t]), atol=1e-6
+        )
+        # Same rotation and scale as the driver's motion.
+        assert np.allclose(pose[t][:, :2], motion[t][:, :2], atol=1e-9)
+
+
+def test_drive_with_pose_driver_moves_the_output_by_the_known_similarity(tmp_path, synth):
+    sm = synthetic_model()
+    model = sm.model
+    # Two expressions with the head in the neutral's position, then moved by (6, 4) px.
+    own = [apply_affine(model.pose_similarity(sm.points[i]), sm.points[i]) for i in (5, 30)]
+    shift = np.array([[1.0, 0.0, 6.0], [0.0, 1.0, 4.0]])
+    path = _write_points(tmp_path / "moved.json", [apply_affine(shift, p) for p in own])
+    assert np.allclose(load_drive(path, model).pose, np.eye(2, 3))  # pose neutral
+    drive = load_drive(path, model, pose="driver")
+    assert np.allclose(drive.pose, shift, atol=1e-9)
+    p = plan(synth, drive.points)
+    out = list(render_drive(synth, p, drive))
+    for t in range(2):
+        plain = render(synth, p, t)  # the neutral head position
+        # The whole frame, face and background, moved by (6, 4): where the points are.
+        assert np.array_equal(out[t][4 + 8 :, 6 + 8 :], plain[8:-4, 8:-6])
+        # No hole: the uncovered strips are filled from the frame, not black.
+        strip = np.concatenate([out[t][:4].reshape(-1, 3), out[t][:, :6].reshape(-1, 3)])
+        assert (strip.sum(axis=1) > 0).all()
+        assert abs(strip.mean() - plain[:12, :12].mean()) < 25
+
+
+def test_unknown_pose_is_refused(tmp_path):
+    sm = synthetic_model()
+    path = _write_points(tmp_path / "d.json", sm.points[:2])
+    with pytest.raises(InputError, match="--pose must be one of neutral, driver"):
+        load_drive(path, sm.model, pose="head")
+
+
+# ------------------------------------------------------------------ frame range
+
+
+def test_frame_range_is_checked_against_the_drive():
+    assert frame_range(30, None, None) == range(30)
+    assert frame_range(30, 5, 12) == range(5, 12)
+    with pytest.raises(InputError, match=r"--start 30 is out of range: d.json has 30 frames"):
+        frame_range(30, 30, None, "d.json")
+    with pytest.raises(InputError, match=r"--end 31 is out of range: d.json has 30 frames"):
+        frame_range(30, 0, 31, "d.json")
+    with pytest.raises(InputError, match="--end 5 must be after --start 5"):
+        frame_range(30, 5, 5)
+    with pytest.raises(InputError, match="--start -1 is out of range"):
+        frame_range(30, -1, None)
+    with pytest.raises(InputError, match="--start must be a whole frame number"):
+        frame_range(30, 1.5, None)
+
+
+def test_a_range_renders_exactly_the_frames_of_the_full_animation(tmp_path, synth):
+    sm = synthetic_model()
+    path = _write_points(tmp_path / "drive.json", sm.points[:12])
+    full = load_drive(path, sm.model, pose="driver")
+    part = load_drive(path, sm.model, pose="driver", start=5, end=8)
+    with pytest.raises(InputError, match="has 12 frames"):
+        load_drive(path, sm.model, start=3, end=13)
+    assert part.span == range(5, 8) and part.n_frames == 12
+    some = list(render_drive(synth, plan(synth, part.points), part))
+    assert len(some) == 3
+    p = plan(synth, full.points)
+    for k, t in enumerate(part.span):
+        assert np.array_equal(some[k], posed(render(synth, p, t), full.pose[t]))
+
+
+# ------------------------------------------------------------------ a video drive with sound
+
+
+def _sine(n_samples: int, rate: int) -> np.ndarray:
+    t = np.arange(n_samples) / rate
+    return (0.3 * np.sin(2 * np.pi * 440 * t)).astype(np.float32)
+
+
+def _write_clip(path: Path, frames: np.ndarray, codec: str = "aac", rate: int = 16000) -> None:
+    """A clip with a video stream and a mono sine-wave audio stream of the same length."""
+    with av.open(str(path), "w") as c:
+        v = c.add_stream("libx264", rate=int(FPS))
+        v.height, v.width = frames.shape[1:3]
+        v.pix_fmt = "yuv420p"
+        a = c.add_stream(codec, rate=rate)
+        a.layout = "mono"
+        for f in frames:
+            c.mux(v.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(f), "rgb24")))
+        signal = _sine(round(len(frames) / FPS * rate), rate)
+        fmt = "fltp" if codec == "aac" else "s16"
+        step = 1024
+        for pos in range(0, len(signal), step):
+            chunk = signal[pos : pos + step][None]
+            if fmt == "s16":
+                chunk = (chunk * 32767).astype(np.int16)
+            frame = av.AudioFrame.from_ndarray(
+                np.ascontiguousarray(chunk), format=fmt, layout="mono"
+            )
+            frame.sample_rate, frame.pts = rate, pos
+            c.mux(a.encode(frame))
+        c.mux(v.encode(None))
+        c.mux(a.encode(None))
+
+
+class _KnownPoints:
+    """A tracker that returns the synthetic clip's exact points, frame after frame."""
+
+    n_points = 68
+    scheme_name = "dlib68"
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.points, self.i = points, 0
+
+    def __call__(self, frame):
+        p = self.points[self.i]
+        self.i += 1
+        return p
+
+    def reset(self):
+        self.i = 0
+
+
+def _audio(path: Path):
+    """Bytes of every audio packet, the decoded audio's duration (s), the codec."""
+    with av.open(str(path)) as c:
+        packets = [bytes(p) for p in c.demux(c.streams.audio[0]) if p.size]
+    with av.open(str(path)) as c:
+        a = c.streams.audio[0]
+        seconds = sum(f.samples for f in c.decode(a)) / a.codec_context.sample_rate
+        return packets, seconds, a.codec_context.name
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    sm = synthetic_model()
+    path = tmp_path_factory.mktemp("drive") / "performance.mp4"
+    _write_clip(path, sm.frames[:20])
+    return path
+
+
+def _video_drive(clip, **kw):
+    sm = synthetic_model()
+    return load_drive(clip, sm.model, "no", smooth=0.0, tracker=_KnownPoints(sm.points[:20]), **kw)
+
+
+def test_side_by_side_shows_the_driving_frame_beside_the_result(clip, synth):
+    drive = _video_drive(clip, start=3, end=5)
+    p = plan(synth, drive.points)
+    frames = list(render_drive(synth, p, drive, side_by_side=True))
+    shown = open_source(clip).read([3, 4])
+    assert len(frames) == 2
+    for k, t in enumerate(range(3, 5)):
+        assert frames[k].shape == (160, 320, 3)
+        assert np.array_equal(frames[k][:, :160], shown[k])  # same height: the frame itself
+        assert np.array_equal(frames[k][:, 160:], render(synth, p, t))
+
+
+def test_side_by_side_refuses_a_point_file(tmp_path, synth):
+    sm = synthetic_model()
+    path = _write_points(tmp_path / "drive.json", sm.points[:3])
+    with pytest.raises(InputError, match=r"--side-by-side needs a driving video; drive\.json is"):
+        check_side_by_side(path)
+    drive = load_drive(path, sm.model)
+    with pytest.raises(InputError, match="--side-by-side needs a driving video"):
+        render_drive(synth, plan(synth, drive.points), drive, side_by_side=True)
+
+
+def test_the_drives_sound_is_copied_into_the_output(clip, tmp_path):
+    drive = _video_drive(clip)
+    assert drive.audio == AudioSource(clip, 0.0, pytest.approx(20 / FPS))
+    out = tmp_path / "out.mp4"
+    count = write_video(out, synthetic_model().frames[:20], drive.fps, audio=drive.audio)
+    assert count == 20
+    packets_in, seconds_in, _ = _audio(clip)
+    packets_out, seconds_out, codec = _audio(out)
+    assert codec == "aac" and packets_out == packets_in  # copied, not re-encoded
+    assert seconds_out == pytest.approx(seconds_in)
+    assert abs(seconds_out - count / FPS) <= 1 / FPS
+    with av.open(str(out)) as c:
+        assert len(c.streams.video) == 1 and c.streams.video[0].frames == 20
+
+
+def test_a_range_gets_the_sound_of_its_span(clip, tmp_path):
+    drive = _video_drive(clip, start=6, end=16)
+    assert drive.audio.start_time == pytest.approx(6 / FPS)
+    assert drive.audio.end_time == pytest.approx(16 / FPS)
+    out = tmp_path / "part.mkv"
+    frames = synthetic_model().frames[drive.span.start : drive.span.stop]
+    count = write_video(out, frames, drive.fps, audio=drive.audio)
+    assert count == 10
+    packets_in, _, _ = _audio(clip)
+    packets_out, seconds_out, _ = _audio(out)
+    first = packets_in.index(packets_out[0])
+    assert packets_out == packets_in[first : first + len(packets_out)]  # a run, unchanged
+    assert 0 < first < len(packets_in) - len(packets_out)
+    # One packet of 1024 samples (64 ms at 16 kHz) primes the decoder before the cut,
+    # and the last reaches past it.
+    assert abs(seconds_out - count / FPS) <= 2 * 1024 / 16000 + 1 / FPS
+
+
+def test_audio_the_container_cannot_hold_is_encoded_as_aac(tmp_path):
+    sm = synthetic_model()
+    source = tmp_path / "mulaw.mov"
+    _write_clip(source, sm.frames[:15], codec="pcm_mulaw", rate=8000)
+    out = tmp_path / "out.mp4"
+    write_video(out, sm.frames[:15], FPS, audio=audio_source(source))
+    _, seconds, codec = _audio(out)
+    assert codec == "aac"
+    assert abs(seconds - 15 / FPS) <= 1024 / 8000  # AAC pads its last frame
+    part = tmp_path / "part.mp4"
+    write_video(part, sm.frames[3:9], FPS, audio=audio_source(source, 3, 9))
+    _, seconds, _ = _audio(part)
+    assert abs(seconds - 6 / FPS) <= 1024 / 8000
+    # The sine keeps its phase: the span's samples are the source's, from frame 3 on.
+    with av.open(str(part)) as c:
+        got = np.concatenate([f.to_ndarray()[0] for f in c.decode(c.streams.audio[0])])
+    want = _sine(8000, 8000)[round(3 / FPS * 8000) :][:1200]
+    corr = np.corrcoef(got[200:1200], want[200:1200])[0, 1]
+    assert corr > 0.95
+
+
+def test_no_audio_for_point_files_and_silent_videos(tmp_path):
+    sm = synthetic_model()
+    silent = tmp_path / "silent.mp4"
+    write_video(silent, sm.frames[:3], FPS)
+    assert audio_source(silent) is None
+    assert audio_source(_write_points(tmp_path / "d.json", sm.points[:2])) is None
+    with pytest.raises(InputError, match="has no audio stream"):
+        write_video(tmp_path / "o.mp4", sm.frames[:3], FPS, audio=AudioSource(silent))
+    assert not (tmp_path / "o.mp4").exists()
