@@ -106,7 +106,9 @@ def test_drive_with_pose_driver_moves_the_output_by_the_known_similarity(tmp_pat
         # No hole: the uncovered strips are filled from the frame, not black.
         strip = np.concatenate([out[t][:4].reshape(-1, 3), out[t][:, :6].reshape(-1, 3)])
         assert (strip.sum(axis=1) > 0).all()
-        assert abs(strip.mean() - plain[:12, :12].mean()) < 25
+        # ... and look like what the unmoved frame has along those edges.
+        edge = np.concatenate([plain[:4].reshape(-1, 3), plain[:, :6].reshape(-1, 3)])
+        assert abs(strip.mean() - edge.mean()) < 15
 
 
 def test_unknown_pose_is_refused(tmp_path):

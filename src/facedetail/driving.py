@@ -17,6 +17,7 @@ import numpy as np
 from ._types import Progress
 from .actor import ActorModel
 from .alignment import fit_similarity, invert_affine
+from .composite import FILLS, Fill
 from .errors import InputError
 
 if TYPE_CHECKING:
@@ -421,6 +422,7 @@ def render_drive(
     drive: Drive,
     side_by_side: bool = False,
     progress: Progress | None = None,
+    fill: Fill = "blur",
 ) -> Iterator[np.ndarray]:
     """The output frames of a drive: :attr:`Drive.span` rendered, posed, beside the driver.
 
@@ -438,6 +440,8 @@ def render_drive(
         Driver | result (:func:`facedetail.composite.side_by_side`).
     progress : callable, optional
         Wraps the frame loop.
+    fill : {"blur", "reflect"}
+        How :func:`facedetail.composite.posed` fills the border a head motion uncovers.
 
     Yields
     ------
@@ -458,10 +462,14 @@ def render_drive(
     if side_by_side and drive.source is None:
         check_side_by_side(drive.path)
         raise InputError(f"--side-by-side needs a driving video; {drive.path} has no frames")
-    return _render_span(synth, plan, drive, side_by_side, progress)
+    if fill not in FILLS:
+        raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
+    return _render_span(synth, plan, drive, side_by_side, progress, fill)
 
 
-def _render_span(synth, plan, drive: Drive, side_by_side: bool, progress) -> Iterator[np.ndarray]:
+def _render_span(
+    synth, plan, drive: Drive, side_by_side: bool, progress, fill: Fill
+) -> Iterator[np.ndarray]:
     from .animation import render
     from .composite import posed
     from .composite import side_by_side as beside
@@ -469,7 +477,7 @@ def _render_span(synth, plan, drive: Drive, side_by_side: bool, progress) -> Ite
     loop = drive.span if progress is None else progress(drive.span, "frames")
     left = driver_frames(drive) if side_by_side else None
     for t in loop:
-        frame = posed(render(synth, plan, t), drive.pose[t])
+        frame = posed(render(synth, plan, t), drive.pose[t], fill)
         if left is not None:
             frame = beside(next(left), frame)
         yield frame

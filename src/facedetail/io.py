@@ -1353,9 +1353,14 @@ def audio_source(
         return AudioSource(path, 0.0, None)
     n = len(times)
     stop = n if end is None else end
-    if not 0 <= start < stop <= n:
-        raise InputError(f"{path}: frames {start}..{stop} are not within its {n} frames")
-    return AudioSource(path, times[start], last_end if stop == n else times[stop])
+    if not 0 <= start < stop:
+        raise InputError(f"{path}: frames {start}..{stop} are not a span of its frames")
+    step = last_end - times[-1]
+
+    def at(k: int) -> float:  # a frame the packets do not time: one frame step on
+        return times[k] if k < n else last_end + (k - n) * step
+
+    return AudioSource(path, at(start), last_end if stop == n else at(stop))
 
 
 _AUDIO_FORMATS = {".mp4": "mp4", ".mov": "mov", ".mkv": "matroska"}
