@@ -108,6 +108,8 @@ class Drive:
         The frames to render (``--start``/``--end``); the plan covers all of them.
     audio : AudioSource, optional
         The driving video's audio over ``span`` (None: no audio).
+    path : str
+        The drive as given, for messages.
     """
 
     points: np.ndarray
