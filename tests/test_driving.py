@@ -258,7 +258,8 @@ def test_the_drives_sound_is_copied_into_the_output(clip, tmp_path):
     packets_out, seconds_out, codec = _audio(out)
     assert codec == "aac" and packets_out == packets_in  # copied, not re-encoded
     assert seconds_out == pytest.approx(seconds_in)
-    assert abs(seconds_out - count / FPS) <= 1 / FPS
+    # The source's own last AAC packet is padded to 1024 samples (64 ms at 16 kHz).
+    assert 0 <= seconds_out - count / FPS <= 1024 / 16000
     with av.open(str(out)) as c:
         assert len(c.streams.video) == 1 and c.streams.video[0].frames == 20
 
