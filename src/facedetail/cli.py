@@ -216,8 +216,8 @@ def cmd_synthesize(args) -> int:
 
 
 def cmd_animate(args) -> int:
-    from .animation import animate
-    from .driving import load_drive
+    from .animation import plan
+    from .driving import check_side_by_side, load_drive, render_drive
     from .io import atomic_dir, write_video
     from .model_file import load_model
     from .synthesis import Synthesizer
@@ -230,6 +230,8 @@ def cmd_animate(args) -> int:
         else None
     )
     settings, anim = synthesis_settings(args), animation_settings(args)
+    if args.side_by_side:
+        check_side_by_side(args.drive)
     model = load_model(args.model)
     drive = load_drive(
         args.drive,
@@ -238,21 +240,26 @@ def cmd_animate(args) -> int:
         args.driver_neutral,
         args.smooth,
         progress=_progress(args.quiet),
+        pose=args.pose,
+        start=args.start,
+        end=args.end,
     )
     _missing(drive.names, drive.found, args.drive, "interpolated")
     synth = Synthesizer(model, settings)
     t0 = time.perf_counter()
-    frames = animate(synth, drive.points, args.mode, anim, progress=_progress(args.quiet))
+    made = plan(synth, drive.points, args.mode, anim, progress=_progress(args.quiet))
+    frames = render_drive(synth, made, drive, args.side_by_side, progress=_progress(args.quiet))
     if frames_dir is None:
-        count = write_video(out, frames, drive.fps)
+        count = write_video(out, frames, drive.fps, audio=drive.audio)
     else:
         with atomic_dir(frames_dir) as tmp:
-            count = write_video(out, _also_png(frames, tmp), drive.fps)
+            count = write_video(out, _also_png(frames, tmp), drive.fps, audio=drive.audio)
     dt = time.perf_counter() - t0
     print(
         f"{out}: {count} frames at {drive.fps:g} fps, mode {args.mode}, lambda {anim.lam:g}, "
-        f"retargeted: {'yes' if drive.retargeted else 'no'}; {dt:.1f} s "
-        f"({1e3 * dt / count:.0f} ms per frame, weights and encoding included)"
+        f"retargeted: {'yes' if drive.retargeted else 'no'}, pose {args.pose}"
+        + (", with the drive's sound" if drive.audio else "")
+        + f"; {dt:.1f} s ({1e3 * dt / count:.0f} ms per frame, weights and encoding included)"
     )
     return 0
 

@@ -204,6 +204,19 @@ def _animate_rows():
             "also write every frame as PNG into this folder (replaced whole)",
             {"metavar": "DIR"},
         ),
+        (
+            "--pose",
+            "head position of the output: the actor's neutral framing, or following the "
+            "driver's in-plane head motion",
+            {"choices": ("neutral", "driver"), "default": "neutral"},
+        ),
+        (
+            "--side-by-side",
+            "write driver | result in one video (a driving video, not a point file)",
+            {"action": "store_true"},
+        ),
+        ("--start", "first frame of the drive to render (default: 0)", {"type": int}),
+        ("--end", "frame after the last to render (default: the end)", {"type": int}),
     ]
 
 
