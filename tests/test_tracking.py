@@ -207,3 +207,13 @@ def test_a_face_partly_outside_the_frame_counts_as_not_found():
 
     points, found = track_frames([np.zeros((20, 20, 3), np.uint8)] * 2, Half())
     assert not found.any() and np.isnan(points).all()
+
+
+def test_a_chin_just_below_the_frame_is_tolerated():
+    from facedetail.tracking import OUTSIDE_TOLERANCE, inside_frame
+
+    face = np.stack(np.meshgrid(np.linspace(20, 120, 9), np.linspace(10, 110, 9)), -1)
+    face = face.reshape(-1, 2)
+    assert inside_frame(face, (112, 140))  # the bottom row 1.5 px past the 112-px frame
+    assert not inside_frame(face, (112 - 100 * OUTSIDE_TOLERANCE - 2, 140))
+    assert not inside_frame(face + (0, 60), (112, 140))  # half the face out

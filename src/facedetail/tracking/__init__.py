@@ -8,8 +8,8 @@ stabilizes the points along their optical flow (:func:`smooth_track`);
 and :func:`align_track` lays a point file over a source instead.
 
 A face whose points are not all inside the frame (a head half out of the
-picture) counts as not found: its frame would be aligned from smeared border
-pixels.
+picture; a chin a few pixels below the edge is tolerated, :data:`OUTSIDE_TOLERANCE`)
+counts as not found: its frame would be aligned from smeared border pixels.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smoo
 __all__ = [
     "DEFAULT_SMOOTH",
     "MAX_SMOOTH",
+    "OUTSIDE_TOLERANCE",
     "DlibTracker",
     "Tracker",
     "align_track",
@@ -72,16 +73,37 @@ class Tracker(Protocol):
         """Forget any state carried from frame to frame."""
 
 
-def inside_frame(points: np.ndarray, size: tuple[int, int]) -> bool:
-    """Whether every point lies inside a frame of ``size`` = (height, width), pixel centres."""
+#: How far, as a fraction of the face's size, points may lie outside the frame and the face
+#: still count as inside: dlib puts the chin a few pixels below the frame edge when it is cut
+#: (up to 6 px in 123 frames of woman-frown, a 0.03 fraction), a half-visible face is far out.
+OUTSIDE_TOLERANCE = 0.1
+
+
+def inside_frame(
+    points: np.ndarray, size: tuple[int, int], tolerance: float = OUTSIDE_TOLERANCE
+) -> bool:
+    """Whether a face's points lie inside a frame of ``size`` = (height, width).
+
+    Points may lie outside by ``tolerance`` times the face's size (the larger
+    spread of the points' 10th to 90th percentiles in x and y, which one wild
+    point does not change).
+    """
+    return not _outside(points, size, tolerance).any()
+
+
+def _outside(points: np.ndarray, size: tuple[int, int], tolerance: float) -> np.ndarray:
+    """Which points lie outside the frame by more than the tolerance (all, if any is NaN)."""
+    p = np.asarray(points, dtype=np.float64)
+    if not np.isfinite(p).all():
+        return np.ones(len(p), bool)
+    lo, hi = np.percentile(p, [10, 90], axis=0)
+    margin = tolerance * float((hi - lo).max())
     h, w = size
-    p = np.asarray(points)
-    return bool(
-        np.isfinite(p).all()
-        and (p[:, 0] >= -0.5).all()
-        and (p[:, 0] <= w - 0.5).all()
-        and (p[:, 1] >= -0.5).all()
-        and (p[:, 1] <= h - 0.5).all()
+    return (
+        (p[:, 0] < -0.5 - margin)
+        | (p[:, 0] > w - 0.5 + margin)
+        | (p[:, 1] < -0.5 - margin)
+        | (p[:, 1] > h - 0.5 + margin)
     )
 
 
@@ -278,16 +300,13 @@ SPIKE_FRACTION = 1.0
 
 def _check_inside(track, size: tuple[int, int], path) -> None:
     for row in np.flatnonzero(track.found):
-        pts = track.points[row]
-        if not inside_frame(pts, size):
-            outside = np.flatnonzero(
-                ~((pts[:, 0] >= -0.5) & (pts[:, 0] <= size[1] - 0.5))
-                | ~((pts[:, 1] >= -0.5) & (pts[:, 1] <= size[0] - 0.5))
-            )
+        outside = np.flatnonzero(_outside(track.points[row], size, OUTSIDE_TOLERANCE))
+        if outside.size:
             k = int(outside[0])
+            x, y = track.points[row, k]
             raise InputError(
                 f"{path}: point {k} of frame {int(track.frames[row])} at "
-                f"({pts[k, 0]:.1f}, {pts[k, 1]:.1f}) lies outside the {size[1]}x{size[0]} frame"
+                f"({x:.1f}, {y:.1f}) lies outside the {size[1]}x{size[0]} frame"
             )
 
 
