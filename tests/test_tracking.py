@@ -216,4 +216,4 @@ def test_a_chin_just_below_the_frame_is_tolerated():
     face = face.reshape(-1, 2)
     assert inside_frame(face, (112, 140))  # the bottom row 1.5 px past the 112-px frame
     assert not inside_frame(face, (112 - 100 * OUTSIDE_TOLERANCE - 2, 140))
-    assert not inside_frame(face + (0, 60), (112, 140))  # half the face out
+    assert not inside_frame(face + np.array([0.0, 60.0]), (112, 140))  # half the face out
