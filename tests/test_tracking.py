@@ -214,6 +214,6 @@ def test_a_chin_just_below_the_frame_is_tolerated():
 
     face = np.stack(np.meshgrid(np.linspace(20, 120, 9), np.linspace(10, 110, 9)), -1)
     face = face.reshape(-1, 2)
-    assert inside_frame(face, (112, 140))  # the bottom row 1.5 px past the 112-px frame
+    assert inside_frame(face, (108, 140))  # the bottom row 2.5 px past the 108-px frame
     assert not inside_frame(face, (112 - 100 * OUTSIDE_TOLERANCE - 2, 140))
     assert not inside_frame(face + np.array([0.0, 60.0]), (112, 140))  # half the face out
