@@ -84,33 +84,56 @@ def _unique(target: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def pwa_map(target: np.ndarray, reference: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Piecewise-affine source map: Delaunay triangles of the target points, barycentric map."""
+    """Piecewise-affine source map: Delaunay triangles of the target points, barycentric map.
+
+    Triangles are rasterized into a label image (cv2.fillConvexPoly, 1/16 px
+    vertices); the few pixels no triangle covered take scipy's ``find_simplex``.
+    """
     ring = _ring(shape, target)
     t, r = _unique(np.concatenate([target, ring]), np.concatenate([reference, ring]))
     tri = Delaunay(t)
+    label = np.full(shape, -1, np.int32)
+    for k, simplex in enumerate(tri.simplices):
+        poly = np.round(t[simplex] * 16).astype(np.int32)
+        cv2.fillConvexPoly(label, poly, int(k), lineType=cv2.LINE_8, shift=4)
     xy = _grid(shape)
-    s = tri.find_simplex(xy)
+    s = label.ravel().copy()
+    loose = s < 0
+    if loose.any():
+        s[loose] = tri.find_simplex(xy[loose])
+    # The affine map of every triangle: [x y 1] @ coef = reference position.
+    tp = np.concatenate([t[tri.simplices], np.ones((len(tri.simplices), 3, 1))], 2)
+    coef = np.linalg.solve(tp, r[tri.simplices])  # (triangles, 3, 2)
     inside = s >= 0
     out = xy.copy()
-    trans = tri.transform[s[inside]]
-    b = np.einsum("nij,nj->ni", trans[:, :2], xy[inside] - trans[:, 2])
-    bary = np.concatenate([b, 1 - b.sum(1, keepdims=True)], 1)
-    out[inside] = np.einsum("nk,nkd->nd", bary, r[tri.simplices[s[inside]]])
+    c = coef[s[inside]]
+    p = xy[inside]
+    out[inside] = p[:, :1] * c[:, 0] + p[:, 1:] * c[:, 1] + c[:, 2]
     return out.reshape(*shape, 2).astype(np.float32)
 
 
 def tps_map(
     target: np.ndarray, values: np.ndarray, shape: tuple[int, int], base: np.ndarray | None = None
 ) -> np.ndarray:
-    """Thin-plate spline through (target -> values) displacement, added to ``base`` or identity."""
+    """Thin-plate spline through (target -> values) displacement, added to ``base`` or identity.
+
+    The spline is evaluated every 2 px and interpolated bilinearly in between
+    (it is smooth; at the points this misses by a few hundredths of a pixel,
+    see ``warp_point_miss_px``).
+    """
     ring = _ring(shape, target)
     t = np.concatenate([target, ring])
     v = np.concatenate([values, np.zeros_like(ring)])
     t, v = _unique(t, v)
     rbf = RBFInterpolator(t, v, kernel="thin_plate_spline")
-    xy = _grid(shape)
-    disp = rbf(xy).reshape(*shape, 2)
-    start = xy.reshape(*shape, 2) if base is None else base
+    h, w = shape
+    ys, xs = np.arange(0, h + 1, 2), np.arange(0, w + 1, 2)
+    yy, xx = np.meshgrid(ys, xs, indexing="ij")
+    coarse = rbf(np.stack([xx.ravel(), yy.ravel()], 1).astype(np.float64))
+    coarse = coarse.reshape(len(ys), len(xs), 2).astype(np.float32)
+    fy, fx = np.mgrid[0:h, 0:w].astype(np.float32)
+    disp = cv2.remap(coarse, fx / 2, fy / 2, cv2.INTER_LINEAR)
+    start = np.stack([fx, fy], -1) if base is None else base
     return (start + disp).astype(np.float32)
 
 
@@ -160,8 +183,8 @@ class WarpSynth:
             return tps_map(target, miss, shape, base=base)
         raise ValueError(warp)
 
-    def render(self, canvas: np.ndarray, target: np.ndarray, warp: str) -> np.ndarray:
-        """Synthesizer.render with the given warp's source map (the rest unchanged)."""
+    def render(self, canvas: np.ndarray, target: np.ndarray, warp: str | np.ndarray) -> np.ndarray:
+        """Synthesizer.render with another warp (a name or its source map), the rest unchanged."""
         from facedetail.alignment import _YCC_TO_RGB
         from facedetail.synthesis import _kernels
         from facedetail.synthesis.synthesizer import _CV2_INTERPOLATION
@@ -176,7 +199,7 @@ class WarpSynth:
             arrays.neutral_rgb,
             rgb,
         )
-        src = self.src_map(warp, target)
+        src = self.src_map(warp, target) if isinstance(warp, str) else warp
         warped = cv2.remap(
             rgb,
             src[..., 0],
@@ -197,9 +220,8 @@ class WarpSynth:
         return s.canvas(sel), target
 
 
-def point_miss(ws: WarpSynth, warp: str, target: np.ndarray) -> float:
-    """How far (px) the warp sends the target points from their reference points."""
-    src = ws.src_map(warp, target)
+def point_miss(ws: WarpSynth, src: np.ndarray, target: np.ndarray) -> float:
+    """How far (px) a source map sends the target points from their reference points."""
     return float(np.linalg.norm(sample_map(src, target) - ws.synth._model.reference, axis=1).mean())
 
 
@@ -238,15 +260,18 @@ def measure_model(path: str, n_frames: int, modes: list[str], save: Path | None)
         warnings.simplefilter("ignore")
         for k, t in enumerate(frames_idx):
             pts = track.points[t]
+            target = synth.canvas_points(pts)
+            maps = {}
+            for warp in WARPS:  # the warp depends on the points only, not on the mode
+                t1 = time.perf_counter()
+                maps[warp] = ws.src_map(warp, target)
+                seconds[warp].append(time.perf_counter() - t1)
+                misses[warp].append(point_miss(ws, maps[warp], target))
             for mode in modes:
-                canvas, target = ws.canvas(pts, mode)
+                canvas, _ = ws.canvas(pts, mode)
                 for warp in WARPS:
-                    t1 = time.perf_counter()
-                    images.append(ws.render(canvas, target, warp))
-                    seconds[warp].append(time.perf_counter() - t1)
+                    images.append(ws.render(canvas, target, maps[warp]))
                     keys.append((k, mode, warp))
-                    if mode == modes[0]:
-                        misses[warp].append(point_miss(ws, warp, target))
     t_synth = time.perf_counter() - t0
     marks = independent.track(images)
     n = len(frames_idx)
