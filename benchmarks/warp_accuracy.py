@@ -16,7 +16,10 @@ face mesh (``independent.py``) and compared:
   points expressions barely move);
 - ``mouth_err_pct``: mean |opening - real| / real of the inner-lip gap on the
   open-mouth frames (real opening above the median of the measured frames),
-  ``mouth_signed_pct`` its signed mean (positive: too open);
+  ``mouth_signed_pct`` its signed mean (positive: too open), ``mouth_err_px``
+  the same in pixels, ``mouth_err_pct_wide`` on the wide-open frames only (at
+  least half the largest real opening), where a relative error is not a
+  ratio of two near-zero gaps;
 - ``self_px``: MediaPipe's own disagreement: the real frame moved by (2, 1) px
   and tracked again, error after undoing the move (the floor); ``neutral_px``:
   the model's neutral frame against each real frame (doing nothing).
@@ -284,6 +287,7 @@ def measure_model(path: str, n_frames: int, modes: list[str], save: Path | None)
     neutral = [independent.landmark_error(mn, mr[i]) for i in range(n) if ok[i]]
     real_open = np.array([independent.mouth_opening(mr[i]) if ok[i] else np.nan for i in range(n)])
     open_frames = real_open > np.nanmedian(real_open)
+    wide = real_open >= 0.5 * np.nanmax(real_open)
     shifted_open = np.array(
         [independent.mouth_opening(independent.align(ms[i], mr[i])) for i in range(n)]
     )
@@ -292,7 +296,9 @@ def measure_model(path: str, n_frames: int, modes: list[str], save: Path | None)
     per: dict[tuple[str, str], dict[str, list]] = {}
     lost = 0
     for (k, mode, warp), lm in zip(keys, msyn, strict=True):
-        rec = per.setdefault((mode, warp), {"all": [], "stable": [], "mouth": []})
+        rec = per.setdefault(
+            (mode, warp), {"all": [], "stable": [], "mouth": [], "px": [], "wide": []}
+        )
         if not ok[k] or np.isnan(lm).any():
             lost += 1
             continue
@@ -301,6 +307,9 @@ def measure_model(path: str, n_frames: int, modes: list[str], save: Path | None)
         if open_frames[k]:
             op = independent.mouth_opening(independent.align(lm, mr[k]))
             rec["mouth"].append((op - real_open[k]) / real_open[k])
+            rec["px"].append(op - real_open[k])
+            if wide[k]:
+                rec["wide"].append((op - real_open[k]) / real_open[k])
 
     results = {}
     for (mode, warp), rec in per.items():
@@ -310,6 +319,10 @@ def measure_model(path: str, n_frames: int, modes: list[str], save: Path | None)
             "landmark_px_stable": round(float(np.mean(rec["stable"])), 3),
             "mouth_err_pct": round(100 * float(np.mean(np.abs(mouth))), 1),
             "mouth_signed_pct": round(100 * float(np.mean(mouth)), 1),
+            "mouth_err_px": round(float(np.mean(np.abs(rec["px"]))), 2),
+            "mouth_signed_px": round(float(np.mean(rec["px"])), 2),
+            "mouth_err_pct_wide": round(100 * float(np.mean(np.abs(rec["wide"]))), 1),
+            "mouth_signed_pct_wide": round(100 * float(np.mean(rec["wide"])), 1),
         }
     self_px = float(np.mean(self_all))
     if save is not None:
@@ -319,6 +332,8 @@ def measure_model(path: str, n_frames: int, modes: list[str], save: Path | None)
         "clip": model.source,
         "frames": frames_idx,
         "n_open_frames": int(open_frames.sum()),
+        "n_wide_frames": int(wide.sum()),
+        "real_opening_px": [round(float(v), 2) for v in real_open],
         "self_px": round(self_px, 3),
         "self_px_raw_shift": round(float(np.mean(self_raw)), 3),
         "self_mouth_err_pct": round(100 * float(np.mean(self_mouth)), 1),
