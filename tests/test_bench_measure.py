@@ -1,0 +1,68 @@
+"""The measuring helpers of benchmarks/ (warps that interpolate, similarity fit, features)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+independent = pytest.importorskip("independent")
+wa = pytest.importorskip("warp_accuracy")
+
+
+def _points() -> tuple[np.ndarray, np.ndarray]:
+    # A 5x5 lattice, moved smoothly: no two points closer than 10 px.
+    g = np.stack(np.meshgrid(np.arange(20, 80, 12.0), np.arange(20, 80, 12.0)), -1).reshape(-1, 2)
+    return g, g + np.stack([2 * np.sin(g[:, 1] / 15), 1.5 * np.cos(g[:, 0] / 20)], 1)
+
+
+@pytest.mark.parametrize("warp", ["pwa", "tps"])
+def test_interpolating_warps_reach_the_points(warp):
+    target, reference = _points()
+    shape = (100, 100)
+    if warp == "pwa":
+        src = wa.pwa_map(target, reference, shape)
+    else:
+        src = wa.tps_map(target, reference - target, shape)
+    assert src.shape == (100, 100, 2)
+    miss = np.abs(wa.sample_map(src, target) - reference).max()
+    assert miss < (1e-3 if warp == "pwa" else 0.05)
+
+
+def test_pwa_is_affine_inside_a_triangle():
+    target, _ = _points()
+    a = np.array([[1.1, 0.2], [-0.1, 0.9]])
+    src = wa.pwa_map(target, target @ a.T + [3.0, -2.0], (100, 100))
+    # An affine motion of all points is reproduced exactly inside their hull.
+    x, y = 50, 47
+    assert np.allclose(src[y, x], a @ [x, y] + [3.0, -2.0], atol=1e-3)
+
+
+def test_similarity_fit_recovers_a_known_one():
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 100, (478, 2))
+    c, s = np.cos(0.3), np.sin(0.3)
+    q = 1.2 * p @ np.array([[c, -s], [s, c]]).T + [5.0, -7.0]
+    assert independent.landmark_error(p, q) < 1e-9
+    assert independent.landmark_error(p, q, "stable") < 1e-9
+
+
+def test_features_of_a_drawn_face():
+    lm = np.zeros((478, 2))
+    for eye, cx in ((independent.RIGHT_EYE, 30.0), (independent.LEFT_EYE, 70.0)):
+        lm[list(eye["corners"])] = [[cx - 8, 50], [cx + 8, 50]]
+        lm[list(eye["upper"])] = [cx, 47]
+        lm[list(eye["lower"])] = [cx, 53]
+    lm[list(independent.RIGHT_BROW)] = [30, 40]
+    lm[list(independent.LEFT_BROW)] = [70, 38]
+    lm[list(independent.INNER_UPPER_LIP)] = [50, 80]
+    lm[list(independent.INNER_LOWER_LIP)] = [50, 84]
+    lm[10] = [50, 20]
+    f = independent.features(lm)
+    assert f["mouth"] == pytest.approx(4 / 40)
+    assert f["eye_right"] == pytest.approx(6 / 40) and f["eye_left"] == pytest.approx(6 / 40)
+    assert f["brow_right"] == pytest.approx(10 / 40)
+    assert f["brow_left"] == pytest.approx(12 / 40)
