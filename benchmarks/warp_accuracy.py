@@ -323,6 +323,7 @@ def measure_model(path: str, n_frames: int, modes: list[str], save: Path | None)
             "mouth_signed_px": round(float(np.mean(rec["px"])), 2),
             "mouth_err_pct_wide": round(100 * float(np.mean(np.abs(rec["wide"]))), 1),
             "mouth_signed_pct_wide": round(100 * float(np.mean(rec["wide"])), 1),
+            "mouth_signed_px_per_open_frame": [round(float(v), 2) for v in rec["px"]],
         }
     self_px = float(np.mean(self_all))
     if save is not None:
