@@ -281,6 +281,12 @@ def _settings(job: Job) -> dict:
     for dest, why in REFUSED.get(kind, {}).items():
         if getattr(args, dest, None):
             raise InputError(why)
+    if kind == "animate":
+        # The split render writes the synthesized frames only (no pose, driver or sound yet).
+        if args.pose != "neutral" or args.side_by_side:
+            raise InputError("--pose driver and --side-by-side are not available in a batch")
+        if args.start is not None or args.end is not None:
+            raise InputError("--start and --end are not available in a batch: animate it all")
     if kind in ("build", "evaluate"):
         if args.points and args.smooth is not None:
             raise InputError("--smooth applies to dlib's tracking, not to the points of --points")
