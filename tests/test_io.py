@@ -240,7 +240,7 @@ def test_a_folder_output_must_not_hold_an_input_or_foreign_files(tmp_path):
         check_output(out, [out / "new.mp4"], kind="dir")  # another output, not yet written
     with pytest.raises(InputError, match=r"frames: holds .*frames"):
         check_output(out, [out], kind="dir")
-    with pytest.raises(InputError, match=r"frames: the folder exists and holds 1 entries"):
+    with pytest.raises(InputError, match=r"frames: the folder exists and holds 1 entry"):
         check_output(out, [], kind="dir")
     (out / OUTPUT_MARKER).write_text("")
     assert check_output(out, [tmp_path / "other.mp4"], kind="dir") == out
@@ -362,7 +362,7 @@ def test_atomic_dir_refuses_a_foreign_folder_before_any_work(tmp_path):
     mine.mkdir()
     (mine / "holiday.jpg").write_bytes(b"j")
     ran = []
-    with pytest.raises(InputError, match=r"photos: the folder exists and holds 1 entries"):
+    with pytest.raises(InputError, match=r"photos: the folder exists and holds 1 entry"):
         with atomic_dir(mine):
             ran.append(True)
     assert ran == [] and [p.name for p in mine.iterdir()] == ["holiday.jpg"]
