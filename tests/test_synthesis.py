@@ -291,7 +291,7 @@ def test_settings_are_frozen_and_replace_shares_the_arrays(synth, syn):
     assert other.model is synth.model
     assert synth.replace(feather=0.5).grids is not synth.grids
     assert pickle.loads(pickle.dumps(synth.settings)) == synth.settings
-    with pytest.raises(InputError, match="warp_step"):
+    with pytest.raises(InputError, match="--warp-step"):
         synth.replace(warp_step=0)
 
 
