@@ -33,3 +33,12 @@ def test_demo_refuses_a_size_too_small(tmp_path, capsys):
     assert main(["demo", "-o", str(tmp_path / "d"), "--size", "16"]) == 2
     assert "demo needs --size from 128 to 2048" in capsys.readouterr().err
     assert not (tmp_path / "d").exists()
+
+
+def test_demo_refuses_a_folder_of_someone_else(tmp_path, capsys):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("keep")
+    assert main(["demo", "-o", str(folder), "-q"]) == 2
+    assert "holds 1 entry facedetail did not write" in capsys.readouterr().err
+    assert [p.name for p in folder.iterdir()] == ["notes.txt"]

@@ -328,8 +328,13 @@ def cmd_demo(args) -> int:
             f"demo needs --size from {MIN_SIZE} to {MAX_SIZE} and --frames from {MIN_FRAMES} "
             f"to {MAX_FRAMES}"
         )
+    from .io import OUTPUT_MARKER
+
     out = Path(args.output)
-    _outputs(out / "actor.fdm", [], (".fdm",), "demo model")  # the folder can be written
+    _outputs(out, [], None, "demo")  # a writable folder, empty or facedetail's own
+    _outputs(out / "actor.fdm", [], (".fdm",), "demo model")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / OUTPUT_MARKER).write_text("written by facedetail demo: may be replaced by it\n")
     t0 = time.perf_counter()
     print(
         f"facedetail demo: a synthetic actor ({args.frames} frames, {args.size} px), "
@@ -404,10 +409,12 @@ def _notice(message, category, filename, lineno, file=None, line=None) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``facedetail`` command."""
-    from .io import terminate_on_signals
-
-    args = parser().parse_args(argv)
     try:
+        # Inside the try: building the parser imports numba and OpenCV, which takes seconds,
+        # and a Ctrl-C then is one line too.
+        from .io import terminate_on_signals
+
+        args = parser().parse_args(argv)
         with warnings.catch_warnings(), terminate_on_signals():
             warnings.showwarning = _notice  # restored by catch_warnings on the way out
             if not os.environ.get("FACEDETAIL_DEBUG"):
@@ -420,7 +427,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP as io.Terminated
-        print(f"facedetail: {exc or 'interrupted'}; nothing half-written left", file=sys.stderr)
+        print(f"facedetail: {str(exc) or 'interrupted'}; nothing half-written left", file=sys.stderr)
         return getattr(exc, "exit_code", 130)
     except Exception as exc:
         if os.environ.get("FACEDETAIL_DEBUG"):

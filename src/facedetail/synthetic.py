@@ -406,8 +406,9 @@ def synthetic_clip(
 MIN_SIZE = 128
 #: Largest demo frame and clip: the clip is made in memory (120 frames at 2048² are 1.5 GB).
 MAX_SIZE = 2048
-#: Fewest and most demo frames: the demo chooses 12 prototypes and holds 16 frames out.
-MIN_FRAMES, MAX_FRAMES = 24, 1000
+#: Fewest and most demo frames: the demo chooses 12 prototypes and evaluates frames at least
+#: 5 frames from all of them (24 frames leave none; 80 are tested).
+MIN_FRAMES, MAX_FRAMES = 80, 1000
 
 
 def write_demo_inputs(out, n_frames: int = 120, size: int = 256) -> tuple[Path, Path, Path]:
