@@ -427,7 +427,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP as io.Terminated
-        print(f"facedetail: {str(exc) or 'interrupted'}; nothing half-written left", file=sys.stderr)
+        reason = str(exc) or "interrupted"
+        print(f"facedetail: {reason}; nothing half-written left", file=sys.stderr)
         return getattr(exc, "exit_code", 130)
     except Exception as exc:
         if os.environ.get("FACEDETAIL_DEBUG"):
