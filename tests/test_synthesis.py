@@ -26,6 +26,7 @@ from facedetail.synthesis import (
 )
 from facedetail.synthesis._reference import synthesize_bands_reference
 from facedetail.synthesis.modes import MODE_TABLE, spec
+from facedetail.synthesis.weights import FrameWeights, frame_weights
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +93,24 @@ def test_region_weights_obey_the_constraints_and_recover_known_weights(synth, sy
     assert residual.max() < 1e-3  # every region reproduces the target exactly
     whole, _ = synth.weights(target, whole_face=True)
     np.testing.assert_allclose(whole[0], truth, atol=1e-4)  # 136 coordinates: unique
+
+
+@pytest.mark.parametrize("whole_face", [False, True])
+def test_prepared_eq12_equals_the_general_solver(synth, syn, whole_face):
+    # The synthesizer's prepared QPs (Gram matrices once, daqp with simple bounds) solve
+    # the same strictly convex problem as simplex_least_squares (general inequalities).
+    model = syn.model
+    sets = synth.weight_sets(whole_face)
+    prepared = FrameWeights(model.canvas_points, sets)
+    for t in range(6):
+        target = synth.canvas_points(syn.points[t])
+        w, miss = prepared(target)
+        w0, miss0 = frame_weights(model.canvas_points, sets, target)
+        # 1e-6: the synthetic regions' prototypes are nearly collinear (only the tiny ridge
+        # makes the optimum unique), where daqp's two formulations stop ~1e-7 apart.
+        np.testing.assert_allclose(w, w0, atol=1e-6)
+        np.testing.assert_allclose(miss, miss0, atol=1e-6)
+        np.testing.assert_allclose(synth.weights(target, whole_face)[0][0], w0[0], atol=1e-6)
 
 
 def test_every_region_fits_its_weights_on_enough_points(syn):

@@ -35,7 +35,7 @@ from ..statistics import tile_sigma
 from . import _kernels
 from ._masks import _band_grid, _BandGrid, region_tile_masks
 from .modes import Mode, spec
-from .weights import frame_weights
+from .weights import FrameWeights
 
 __all__ = [
     "SPAN_TOLERANCE",
@@ -445,7 +445,7 @@ class Synthesizer:
     True
     """
 
-    __slots__ = ("_arrays", "_cache", "_masks", "_model", "_point_sets", "_settings")
+    __slots__ = ("_arrays", "_cache", "_eq12", "_masks", "_model", "_point_sets", "_settings")
 
     def __init__(
         self, model: ActorModel, settings: SynthesisSettings | None = None, **changes
@@ -467,6 +467,11 @@ class Synthesizer:
         self._masks = masks or _MaskArrays(model, arrays, settings.feather)
         self._cache = cache or _EnhanceCache(settings.cache_mb)
         self._point_sets = _region_points(model, self.min_points)
+        # Eq 12's target-independent half (centred matrices, Gram matrices), once per model.
+        self._eq12 = {
+            whole: FrameWeights(model.canvas_points, self.weight_sets(whole))
+            for whole in (False, True)
+        }
 
     def replace(self, **changes) -> Synthesizer:
         """A synthesizer with some settings changed, sharing this one's precomputed arrays.
@@ -588,7 +593,7 @@ class Synthesizer:
         residual : ndarray, shape (R,)
             RMS distance (px) between the target points and their blend.
         """
-        w, miss = frame_weights(self._model.canvas_points, self.weight_sets(whole_face), target)
+        w, miss = self._eq12[bool(whole_face)](np.asarray(target, dtype=np.float64))
         if whole_face:
             return np.repeat(w, self.n_regions, 0), np.repeat(miss, self.n_regions)
         return w, miss

@@ -30,6 +30,7 @@ import scipy.sparse as sp
 
 __all__ = [
     "RIDGE",
+    "FrameWeights",
     "clip_weights",
     "frame_weights",
     "rms_miss",
@@ -226,6 +227,72 @@ def frame_weights(
     (array([[0.5, 0.5]]), array([0.]))
     """
     return _per_set(protos, sets, target, simplex_least_squares)
+
+
+class FrameWeights:
+    """Eq 12 on fixed point sets, with everything that does not depend on the target done once.
+
+    Per point set, the centred prototype matrix, its Gram matrix with the
+    ridge and the centre are fixed by the model; a frame then costs one
+    matrix-vector product and one call of daqp (the exact active-set solver
+    :func:`simplex_least_squares` uses, with the simplex as simple bounds and
+    one equality) per set.  The solution is the same strictly convex QP's, so
+    it equals :func:`frame_weights` to the solver's precision (the tests hold
+    it to 1e-6 on nearly collinear prototypes).
+
+    Parameters
+    ----------
+    protos : ndarray, shape (n, P, 2)
+    sets : sequence of int arrays
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> protos = np.array([[[0.0, 0.0], [1.0, 0.0]], [[0.0, 2.0], [1.0, 2.0]]])
+    >>> w, miss = FrameWeights(protos, [np.arange(2)])(protos.mean(axis=0))
+    >>> w.round(6)
+    array([[0.5, 0.5]])
+    """
+
+    def __init__(self, protos: np.ndarray, sets: Sequence[np.ndarray]) -> None:
+        from ctypes import c_int
+
+        n = len(protos)
+        self._sets = [np.asarray(idx) for idx in sets]
+        self._a, self._centre, self._p = [], [], []
+        for idx in self._sets:
+            a = protos[:, idx].reshape(n, -1).T
+            centre = a.mean(axis=1)
+            a = np.ascontiguousarray(a - centre[:, None])
+            p = a.T @ a
+            p += np.eye(n) * _ridge(p)
+            self._a.append(a)
+            self._centre.append(centre)
+            self._p.append(p)
+        self._constraint = np.ones((1, n))
+        self._upper = np.r_[np.full(n, 1e30), 1.0]
+        self._lower = np.r_[np.zeros(n), 1.0]
+        self._sense = np.zeros(n + 1, dtype=c_int)
+        self._sense[n] = 5  # the last row is an equality
+
+    def __call__(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Weights (S, n) and RMS misses (S,) for one frame's points ``target`` (P, 2)."""
+        import daqp
+
+        n_sets, n = len(self._sets), self._constraint.shape[1]
+        weights, misses = np.empty((n_sets, n)), np.empty(n_sets)
+        for s, idx in enumerate(self._sets):
+            a, p = self._a[s], self._p[s]
+            b = target[idx].reshape(-1) - self._centre[s]
+            x, _, flag, _ = daqp.solve(
+                p, -(a.T @ b), self._constraint, self._upper, self._lower, self._sense
+            )
+            if flag <= 0:  # pragma: no cover - not seen: the general path and its fallbacks
+                x = simplex_least_squares(a + self._centre[s][:, None], b + self._centre[s])
+            w = _onto_simplex(np.asarray(x))
+            weights[s] = w
+            misses[s] = rms_miss(a, w, b)
+        return weights, misses
 
 
 def clip_weights(
