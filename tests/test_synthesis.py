@@ -97,8 +97,8 @@ def test_region_weights_obey_the_constraints_and_recover_known_weights(synth, sy
 
 @pytest.mark.parametrize("whole_face", [False, True])
 def test_prepared_eq12_equals_the_general_solver(synth, syn, whole_face):
-    # The synthesizer's prepared QPs (Gram matrices once, daqp with simple bounds) solve
-    # the same strictly convex problem as simplex_least_squares (general inequalities).
+    # The synthesizer's prepared QPs (Gram matrices once) solve the very problem that
+    # simplex_least_squares does, with the same daqp call.
     model = syn.model
     sets = synth.weight_sets(whole_face)
     prepared = FrameWeights(model.canvas_points, sets)
@@ -106,9 +106,8 @@ def test_prepared_eq12_equals_the_general_solver(synth, syn, whole_face):
         target = synth.canvas_points(syn.points[t])
         w, miss = prepared(target)
         w0, miss0 = frame_weights(model.canvas_points, sets, target)
-        # 1e-6: the synthetic regions' prototypes are nearly collinear (only the tiny ridge
-        # makes the optimum unique), where daqp's two formulations stop ~1e-7 apart.
-        np.testing.assert_allclose(w, w0, atol=1e-6)
+        # The misses are computed on centred points here: equal to round-off.
+        np.testing.assert_array_equal(w, w0)  # one solver call for every eq 12 path
         np.testing.assert_allclose(miss, miss0, atol=1e-6)
         np.testing.assert_allclose(synth.weights(target, whole_face)[0][0], w0[0], atol=1e-6)
 
@@ -361,3 +360,27 @@ def test_far_points_on_a_real_model_clamp_with_a_warning(real_synth, short_track
     with pytest.warns(ClampWarning, match="clamped to the simplex in regions"):
         _, sel = real_synth.synthesize(far, "enhance")
     assert (sel.weights >= 0).all() and np.allclose(sel.weights.sum(1), 1)
+
+
+def test_the_serial_blend_kernel_is_the_parallel_one():
+    from facedetail.synthesis import _kernels
+
+    rng = np.random.default_rng(11)
+    stack = rng.random((5, 9, 7)).astype(np.float32)
+    index = rng.integers(0, 3, (2, 9, 7)).astype(np.int32)
+    weight = rng.random((2, 9, 7)).astype(np.float32)
+    weight[1, :3] = 0.0  # pixels covered by one region only
+    w = rng.dirichlet(np.ones(5), size=3)
+    skip = np.array([False, True, False])
+    out = [np.empty((9, 7), np.float32) for _ in range(2)]
+    _kernels._blend_kernel(stack, index, weight, w, skip, out[0])
+    _kernels._blend_kernel_serial(stack, index, weight, w, skip, out[1])
+    np.testing.assert_array_equal(out[0], out[1])
+    ref = np.zeros((9, 7))
+    for j in range(2):
+        for y in range(9):
+            for x in range(7):
+                r = index[j, y, x]
+                if weight[j, y, x] > 0 and not skip[r] and (j == 0 or weight[0, y, x] > 0):
+                    ref[y, x] += weight[j, y, x] * (w[r] @ stack[:, y, x])
+    np.testing.assert_allclose(out[1], ref, rtol=1e-5, atol=1e-6)

@@ -115,9 +115,27 @@ def simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     p = a.T @ a
     p += np.eye(n) * _ridge(p)
     q = -a.T @ b
-    g, h, eq, one = -np.eye(n), np.zeros(n), np.ones((1, n)), np.ones(1)
-    w = _solve(p, q, _FRAME_SOLVERS, "weight", G=g, h=h, A=eq, b=one)
-    return _onto_simplex(w)
+    return _simplex_qp(p, q)
+
+
+def _simplex_qp(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``min ½ wᵀpw + qᵀw`` on the simplex: daqp directly (simple bounds, one equality).
+
+    Every eq 12 path (:func:`simplex_least_squares`, :class:`FrameWeights`,
+    :func:`clip_weights` at λ = 0) comes here, so they agree to the last bit;
+    qpsolvers' general form is the fallback.
+    """
+    import daqp
+
+    n = len(q)
+    upper, lower = np.r_[np.full(n, 1e30), 1.0], np.r_[np.zeros(n), 1.0]
+    sense = np.zeros(n + 1, dtype=np.intc)
+    sense[n] = 5  # the last row is an equality
+    x, _, flag, _ = daqp.solve(p, q, np.ones((1, n)), upper, lower, sense)
+    if flag <= 0:  # pragma: no cover - not seen
+        g, h, eq, one = -np.eye(n), np.zeros(n), np.ones((1, n)), np.ones(1)
+        x = _solve(p, q, _FRAME_SOLVERS, "weight", G=g, h=h, A=eq, b=one)
+    return _onto_simplex(np.asarray(x))
 
 
 def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
@@ -234,11 +252,9 @@ class FrameWeights:
 
     Per point set, the centred prototype matrix, its Gram matrix with the
     ridge and the centre are fixed by the model; a frame then costs one
-    matrix-vector product and one call of daqp (the exact active-set solver
-    :func:`simplex_least_squares` uses, with the simplex as simple bounds and
-    one equality) per set.  The solution is the same strictly convex QP's, so
-    it equals :func:`frame_weights` to the solver's precision (the tests hold
-    it to 1e-6 on nearly collinear prototypes).
+    matrix-vector product and one call of daqp (the exact active-set solver,
+    with the simplex as simple bounds and one equality) per set, as in :func:`simplex_least_squares`, so
+    it equals :func:`frame_weights` exactly (the same :func:`_simplex_qp` call).
 
     Parameters
     ----------
@@ -255,41 +271,27 @@ class FrameWeights:
     """
 
     def __init__(self, protos: np.ndarray, sets: Sequence[np.ndarray]) -> None:
-        from ctypes import c_int
-
         n = len(protos)
         self._sets = [np.asarray(idx) for idx in sets]
+        self._n = n
         self._a, self._centre, self._p = [], [], []
         for idx in self._sets:
             a = protos[:, idx].reshape(n, -1).T
             centre = a.mean(axis=1)
-            a = np.ascontiguousarray(a - centre[:, None])
+            a = a - centre[:, None]
             p = a.T @ a
             p += np.eye(n) * _ridge(p)
             self._a.append(a)
             self._centre.append(centre)
             self._p.append(p)
-        self._constraint = np.ones((1, n))
-        self._upper = np.r_[np.full(n, 1e30), 1.0]
-        self._lower = np.r_[np.zeros(n), 1.0]
-        self._sense = np.zeros(n + 1, dtype=c_int)
-        self._sense[n] = 5  # the last row is an equality
 
     def __call__(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Weights (S, n) and RMS misses (S,) for one frame's points ``target`` (P, 2)."""
-        import daqp
-
-        n_sets, n = len(self._sets), self._constraint.shape[1]
-        weights, misses = np.empty((n_sets, n)), np.empty(n_sets)
+        weights, misses = np.empty((len(self._sets), self._n)), np.empty(len(self._sets))
         for s, idx in enumerate(self._sets):
-            a, p = self._a[s], self._p[s]
+            a = self._a[s]
             b = target[idx].reshape(-1) - self._centre[s]
-            x, _, flag, _ = daqp.solve(
-                p, -(a.T @ b), self._constraint, self._upper, self._lower, self._sense
-            )
-            if flag <= 0:  # pragma: no cover - not seen: the general path and its fallbacks
-                x = simplex_least_squares(a + self._centre[s][:, None], b + self._centre[s])
-            w = _onto_simplex(np.asarray(x))
+            w = _simplex_qp(self._p[s], -a.T @ b)
             weights[s] = w
             misses[s] = rms_miss(a, w, b)
         return weights, misses
