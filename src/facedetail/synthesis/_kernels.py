@@ -5,6 +5,12 @@ temporaries: the gather of selected high bands, a masked blend, eq 10-11's
 choice per (region, tile), the colour composition and the paste.  The plain
 numpy definition of the gather and blend is in :mod:`._reference`; the tests
 hold them equal.
+
+The short per-pixel passes (compose, paste, the blends of the low band and the
+colour: well under a millisecond each) run on one thread: a parallel launch
+waits for every worker at its barrier, which on a loaded machine costs
+~20 ms a launch (measured), far more than the pass.  The long passes (the
+high-band gather and blend) stay parallel.
 """
 
 from __future__ import annotations
@@ -69,6 +75,10 @@ def _blend_kernel(stack, index, weight, region_weights, skip, out):  # pragma: n
             out[y, x] = acc
 
 
+_blend_kernel_serial = numba.njit(cache=True)(_blend_kernel.py_func)
+"""The same blend on one thread (for the small low band and colour)."""
+
+
 @numba.njit(parallel=True, cache=True)
 def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma: no cover
     """Eq 10-11 for every (region, tile) entry; one choice per group of bands."""
@@ -92,7 +102,7 @@ def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma
             out[q, r, t] = np.argmin(cost[q])
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True)
 def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - compiled
     """out = alpha * rgb(ycc) + (1 - alpha) * neutral, clipped to 0..1."""
     h, w, _ = ycc.shape
@@ -108,7 +118,7 @@ def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - com
                 out[y, x, c] = a * v + (1.0 - a) * neutral[y, x, c]
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True)
 def _paste_kernel(box, alpha, frame):  # pragma: no cover - compiled
     """frame = alpha * box + (1 - alpha) * frame, in place, uint8."""
     h, w, _ = box.shape

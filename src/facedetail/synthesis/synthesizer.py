@@ -713,7 +713,7 @@ class Synthesizer:
         """Every region's blend of ``stack`` (n, h, w) under its mask (eq 9)."""
         out = np.empty(stack.shape[1:], np.float32)
         skip = np.zeros(self.n_regions, np.bool_)
-        _kernels._blend_kernel(stack, grid.index, grid.weight, weights, skip, out)
+        _kernels._blend_kernel_serial(stack, grid.index, grid.weight, weights, skip, out)
         return out
 
     def canvas(self, selection: Selection, precollapse: bool = True) -> np.ndarray:
