@@ -253,8 +253,8 @@ class FrameWeights:
     Per point set, the centred prototype matrix, its Gram matrix with the
     ridge and the centre are fixed by the model; a frame then costs one
     matrix-vector product and one call of daqp (the exact active-set solver,
-    with the simplex as simple bounds and one equality) per set, as in :func:`simplex_least_squares`, so
-    it equals :func:`frame_weights` exactly (the same :func:`_simplex_qp` call).
+    with the simplex as simple bounds and one equality) per set, as in
+    :func:`simplex_least_squares`, so it equals :func:`frame_weights` exactly.
 
     Parameters
     ----------
