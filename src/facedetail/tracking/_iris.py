@@ -1,0 +1,336 @@
+"""Iris centres inside dlib's eye contours: where each eye looks, or that it is closed.
+
+dlib's 68 points outline each eye (points 36-41 and 42-47) but say nothing
+about gaze.  The iris is the dark disc inside that outline, of a size fixed
+by anatomy (its radius is about :data:`IRIS_RADIUS` of the corner-to-corner
+eye width), usually cut by the lids and dotted with bright reflections of the
+lights.  Each eye is found in three steps, all on a small patch resampled so
+that the eye is :data:`PATCH_EYE_WIDTH` pixels wide and level (so the
+constants below do not depend on the face's size or roll):
+
+1. Reflections are removed with a grey-scale opening (OpenCV), and every
+   pixel inside the eye outline gets a darkness between 0 (the bright
+   sclera, the outline's 90th brightness percentile) and 1 (its 5th).
+2. The disc of iris size that covers the most dark and the least bright
+   pixels of the outline (a box filter of ``2 * darkness - 1`` with a disc
+   kernel, :func:`cv2.filter2D`) gives the iris to a pixel.
+3. Its centre is refined to a fraction of a pixel by a few mean-shift steps:
+   the centroid of the darkness squared inside an anti-aliased iris disc,
+   which leans towards the pupil, the darkest and most central part.
+
+An eye counts as visible when enough of the iris disc lies inside the eye
+outline (:data:`MIN_COVER`: a closed or nearly closed eye leaves a sliver)
+and the disc is clearly darker than the rest of the eye (:data:`MIN_CONTRAST`:
+a flat patch of skin has no iris).  Where it is not visible there is no
+centre (NaN): a closed eye has no gaze, and inventing one would drive the
+warp with noise.
+
+Coordinates are pixels with pixel centres at integers, like dlib's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = [
+    "IRIS_RADIUS",
+    "MIN_CONTRAST",
+    "MIN_COVER",
+    "PATCH_EYE_WIDTH",
+    "IrisEstimate",
+    "iris_centres",
+    "iris_track",
+    "measure_irises",
+]
+
+#: The eye contours of the iBUG 68-point layout: the subject's right eye (image left)
+#: first; in each, points 0 and 3 of the six are the corners.
+EYES: tuple[tuple[int, ...], tuple[int, ...]] = (tuple(range(36, 42)), tuple(range(42, 48)))
+#: Corner-to-corner eye width, in pixels, of the resampled eye patch.
+PATCH_EYE_WIDTH = 48.0
+#: Iris radius as a fraction of the corner-to-corner eye width.  The iris is about
+#: 11.7 mm across in adults; MediaPipe's iris radius over dlib's eye width has medians of
+#: 0.23-0.26 on the four shared clips.
+IRIS_RADIUS = 0.24
+#: Patch size (width, height) in eye widths around the eye contour's centroid.
+_PATCH_SIZE = (1.6, 1.0)
+#: Side, in patch pixels, of the grey opening that removes the lights' reflections (they
+#: are 2-5 px across at 48 px per eye width; the iris is 23).
+_HIGHLIGHT = 5
+#: Outline pixels trimmed (patch pixels) so that the lashes on the lid margins do not count.
+_ERODE = 1
+#: Brightness percentiles inside the outline that map to darkness 1 and 0.
+_DARK_PERCENTILE, _BRIGHT_PERCENTILE = 5.0, 90.0
+#: Exponent of the darkness in the centroid (2: the pupil pulls harder than the iris).
+_POWER = 2.0
+_MEAN_SHIFT_STEPS = 3
+#: Least fraction of the iris disc's area inside the (trimmed) eye outline for a visible iris.
+#: Chosen on man-pucker and woman-eyes against MediaPipe's lid gap: open eyes cover 0.35-1,
+#: shut ones 0.1-0.4 (dlib leaves a shut eye's outline a little open); 0.33-0.37 misclassify
+#: about as few, 0.34 keeps a narrow-eyed man's open eyes.
+MIN_COVER = 0.34
+#: Least Weber contrast, (rest - disc) / rest, of the eye's brightness outside and inside the
+#: iris disc for a visible iris: a flat patch has none, open eyes on the clips 0.1-0.5.  It
+#: does not tell a shut eye's dark lash line from an iris.
+MIN_CONTRAST = 0.05
+#: Eyes narrower than this (frame pixels) are too small to hold a measurable iris.
+_MIN_EYE_WIDTH = 6.0
+
+
+@dataclass(frozen=True)
+class IrisEstimate:
+    """One eye's iris, with the evidence behind its visibility.
+
+    Attributes
+    ----------
+    centre : ndarray, shape (2,)
+        Iris centre (x, y) in frame pixels; NaN when not visible.
+    visible : bool
+        Whether the eye is open enough, and the iris dark enough, to locate it.
+    radius : float
+        The iris radius assumed, in frame pixels (:data:`IRIS_RADIUS` of the eye width).
+    cover : float
+        Fraction of the iris disc's area inside the eye outline (0 for a shut eye).
+    contrast : float
+        Weber contrast of the rest of the eye against the iris disc.
+    """
+
+    centre: np.ndarray
+    visible: bool
+    radius: float
+    cover: float
+    contrast: float
+
+
+def _check(frame, points) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8:
+        kind = frame.dtype if isinstance(frame, np.ndarray) else type(frame).__name__
+        raise InputError(f"the frame must be an RGB uint8 array, got {kind}")
+    if frame.ndim != 3 or frame.shape[2] != 3 or min(frame.shape[:2]) < 1:
+        raise InputError(f"the frame must have shape (H, W, 3), got {frame.shape}")
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 48:
+        raise InputError(
+            f"need dlib's 68 points (or more) as an (N, 2) array to find the irises, "
+            f"got shape {pts.shape}"
+        )
+    h, w = frame.shape[:2]
+    for k in range(36, 48):
+        x, y = pts[k]
+        if not (np.isfinite(x) and np.isfinite(y)):
+            raise InputError(f"eye point {k} is not a finite number: ({x}, {y})")
+        if not (-0.5 <= x <= w - 0.5 and -0.5 <= y <= h - 0.5):
+            raise InputError(f"eye point {k} at ({x:.1f}, {y:.1f}) lies outside the {w}x{h} frame")
+    return frame, pts
+
+
+def _disc(radius: float) -> np.ndarray:
+    n = int(np.ceil(radius))
+    y, x = np.mgrid[-n : n + 1, -n : n + 1]
+    return (x * x + y * y <= radius * radius).astype(np.float32)
+
+
+def _eye(grey: np.ndarray, contour: np.ndarray) -> IrisEstimate:
+    """The iris of one eye (``contour``: its six dlib points) in a float32 grey frame."""
+    c0, c1 = contour[0], contour[3]
+    width = float(np.linalg.norm(c1 - c0))
+    radius = IRIS_RADIUS * width
+    none = IrisEstimate(np.full(2, np.nan), False, radius, 0.0, 0.0)
+    if width < _MIN_EYE_WIDTH:
+        return none
+    # Patch -> frame: level along the corners, PATCH_EYE_WIDTH px per eye width.
+    along = (c1 - c0) / width
+    scale = width / PATCH_EYE_WIDTH
+    a = scale * np.array([[along[0], -along[1]], [along[1], along[0]]])
+    pw = round(_PATCH_SIZE[0] * PATCH_EYE_WIDTH)
+    ph = round(_PATCH_SIZE[1] * PATCH_EYE_WIDTH)
+    t = contour.mean(axis=0) - a @ np.array([(pw - 1) / 2, (ph - 1) / 2])
+    to_frame = np.hstack([a, t[:, None]])
+    patch = cv2.warpAffine(
+        grey,
+        to_frame,
+        (pw, ph),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    patch = cv2.morphologyEx(
+        patch, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_HIGHLIGHT,) * 2)
+    )
+    local = (contour - t) @ np.linalg.inv(a).T
+    mask = np.zeros((ph, pw), np.uint8)
+    cv2.fillPoly(mask, [np.round(local * 16).astype(np.int32)], 1, shift=4)
+    if _ERODE:
+        mask = cv2.erode(mask, np.ones((2 * _ERODE + 1,) * 2, np.uint8))
+    inside = mask.astype(bool)
+    if inside.sum() < 4:
+        return none
+    lo, hi = np.percentile(patch[inside], [_DARK_PERCENTILE, _BRIGHT_PERCENTILE])
+    dark = np.clip((hi - patch) / max(hi - lo, 1.0), 0.0, 1.0)
+    r = IRIS_RADIUS * PATCH_EYE_WIDTH
+    maskf = mask.astype(np.float32)
+    score = cv2.filter2D((2 * dark - 1) * maskf, -1, _disc(r), borderType=cv2.BORDER_CONSTANT)
+    score[~inside] = -np.inf
+    v, u = np.unravel_index(int(np.argmax(score)), score.shape)
+    centre = np.array([u, v], dtype=np.float64)
+    yy, xx = np.mgrid[:ph, :pw].astype(np.float64)
+    weight = dark.astype(np.float64) ** _POWER * maskf
+    for _ in range(_MEAN_SHIFT_STEPS):
+        disc = np.clip(r + 0.5 - np.hypot(xx - centre[0], yy - centre[1]), 0.0, 1.0)
+        wd = disc * weight
+        total = wd.sum()
+        if total <= 0:
+            break
+        centre = np.array([(wd * xx).sum(), (wd * yy).sum()]) / total
+    disc = np.clip(r + 0.5 - np.hypot(xx - centre[0], yy - centre[1]), 0.0, 1.0) * maskf
+    rest = maskf - disc
+    cover = float(disc.sum() / (np.pi * r * r))
+    contrast = 0.0
+    if disc.sum() > 0 and rest.sum() > 0:
+        mean_in = float((disc * patch).sum() / disc.sum())
+        mean_out = float((rest * patch).sum() / rest.sum())
+        contrast = (mean_out - mean_in) / max(mean_out, 1.0)
+    visible = cover >= MIN_COVER and contrast >= MIN_CONTRAST
+    at = to_frame[:, :2] @ centre + to_frame[:, 2]
+    return IrisEstimate(at if visible else np.full(2, np.nan), visible, radius, cover, contrast)
+
+
+def measure_irises(frame: np.ndarray, points: np.ndarray) -> tuple[IrisEstimate, IrisEstimate]:
+    """Both irises of a tracked frame, with the evidence for each eye's visibility.
+
+    Parameters
+    ----------
+    frame : ndarray, shape (H, W, 3), uint8
+        RGB frame.
+    points : ndarray, shape (N, 2)
+        dlib's 68 landmarks of the frame (``N >= 68``; extra points such as the derived
+        forehead are ignored).  Only the eye contours, 36-41 and 42-47, are used.
+
+    Returns
+    -------
+    tuple of IrisEstimate
+        The subject's right eye (image left, points 36-41), then the left.
+
+    Raises
+    ------
+    InputError
+        For a frame that is not RGB uint8, points of the wrong shape, or an eye point
+        that is not finite or lies outside the frame.
+
+    Examples
+    --------
+    >>> right, left = measure_irises(frame, points)  # doctest: +SKIP
+    >>> right.visible, right.cover  # doctest: +SKIP
+    (True, 0.71)
+    """
+    frame, pts = _check(frame, points)
+    grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY).astype(np.float32)
+    right, left = (_eye(grey, pts[list(eye)]) for eye in EYES)
+    return right, left
+
+
+def iris_centres(frame: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The iris centre of each eye, and whether each eye shows its iris.
+
+    Parameters
+    ----------
+    frame : ndarray, shape (H, W, 3), uint8
+        RGB frame.
+    points : ndarray, shape (N, 2)
+        dlib's 68 landmarks of the frame (``N >= 68``); eye contours 36-41 and 42-47.
+
+    Returns
+    -------
+    centres : ndarray, shape (2, 2)
+        (x, y) of the subject's right iris (image left), then the left; NaN for an eye
+        that is not visible.
+    visible : ndarray of bool, shape (2,)
+        False for a closed eye (or one whose iris cannot be told from its surroundings).
+
+    Raises
+    ------
+    InputError
+        As :func:`measure_irises`.
+
+    Examples
+    --------
+    A drawn eye: a white almond with a dark disc 1.3 px right of its middle.
+
+    >>> import cv2, numpy as np
+    >>> frame = np.full((60, 80, 3), 170, np.uint8)
+    >>> eye = np.array([[20, 30], [30, 22], [50, 22], [60, 30], [50, 38], [30, 38]])
+    >>> _ = cv2.fillPoly(frame, [eye], (235, 235, 235))
+    >>> iris = np.zeros((60, 80), np.uint8)
+    >>> _ = cv2.circle(iris, (41, 30), 9, 1, -1)
+    >>> frame[(iris > 0) & (frame[..., 0] == 235)] = 60
+    >>> points = np.zeros((68, 2))
+    >>> points[36:42] = points[42:48] = eye
+    >>> centres, visible = iris_centres(frame, points)
+    >>> np.round(centres[0]).tolist(), visible.tolist()
+    ([41.0, 30.0], [True, True])
+    """
+    estimates = measure_irises(frame, points)
+    return np.stack([e.centre for e in estimates]), np.array([e.visible for e in estimates])
+
+
+def iris_track(
+    frames: Iterable[np.ndarray], points: np.ndarray, found: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`iris_centres` for every frame of a track.
+
+    Parameters
+    ----------
+    frames : iterable of ndarray, shape (H, W, 3), uint8
+        The track's RGB frames, one per row of ``points``.
+    points : ndarray, shape (N, n_points, 2)
+        dlib68 points of every frame.
+    found : ndarray of bool, shape (N,), optional
+        Frames with a face (default: frames whose eye points are all finite).
+
+    Returns
+    -------
+    centres : ndarray, shape (N, 2, 2)
+        NaN where an eye is not visible or the frame has no face.
+    visible : ndarray of bool, shape (N, 2)
+
+    Raises
+    ------
+    InputError
+        When the frames and the points do not pair up, or as :func:`measure_irises`
+        (the message names the frame).
+
+    Examples
+    --------
+    >>> frames = source.iter_frames()  # doctest: +SKIP
+    >>> centres, visible = iris_track(frames, track.points, track.found)  # doctest: +SKIP
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 3 or points.shape[-1] != 2:
+        raise InputError(f"points must have shape (N, n_points, 2), got {points.shape}")
+    n = len(points)
+    if found is None:
+        found = np.isfinite(points[:, 36:48] if points.shape[1] >= 48 else points).all(axis=(1, 2))
+    found = np.asarray(found, dtype=bool)
+    if found.shape != (n,):
+        raise InputError(f"found must have shape ({n},), got {found.shape}")
+    centres = np.full((n, 2, 2), np.nan)
+    visible = np.zeros((n, 2), bool)
+    count = 0
+    for k, frame in enumerate(frames):
+        if k >= n:
+            raise InputError(f"more frames than the {n} rows of points")
+        count += 1
+        if not found[k]:
+            continue
+        try:
+            centres[k], visible[k] = iris_centres(frame, points[k])
+        except InputError as exc:
+            raise InputError(f"frame {k}: {exc}") from None
+    if count != n:
+        raise InputError(f"{count} frames for {n} rows of points")
+    return centres, visible
