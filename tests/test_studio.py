@@ -39,7 +39,7 @@ from facedetail.landmarks import scheme_for
 from facedetail.model_file import save_model
 from facedetail.prototypes import select_prototypes
 from facedetail.studio import create_app, serve
-from facedetail.studio.app import is_local, keyframe_points, point_groups
+from facedetail.studio.app import NeutralPoseSynthesizer, is_local, keyframe_points, point_groups
 from facedetail.synthesis import Synthesizer
 from facedetail.synthetic import synthetic_clip
 
@@ -117,7 +117,9 @@ def test_render_answers_the_synthesized_jpeg_and_its_weights(model, synth, clien
 
 
 def test_png_render_is_the_library_image_exactly(model, synth, client):
-    pts = model.points[3]
+    """Prototype 3's points as the page holds them (in the neutral's head position)."""
+    p3 = np.asarray(model.points[3], dtype=float)
+    pts = apply_affine(model.pose_similarity(p3), p3)
     r = client.post("/api/render", json=body(model, pts, mode="enhance", format="png"))
     assert r.status_code == 200 and r.headers["content-type"] == "image/png"
     with warnings.catch_warnings():
@@ -214,6 +216,97 @@ def test_an_internal_error_is_one_line_json_and_the_server_keeps_serving(model, 
     assert r.status_code == 500
     assert r.json() == {"error": "internal error: RuntimeError: kernel exploded"}
     assert client.post("/api/render", json=body(model)).status_code == 200
+
+
+def test_the_studio_keeps_the_head_where_the_neutrals_is(model, synth, client):
+    """Points the page sends are where the face shows them: the studio does not refit the
+    head pose on the stable points.  Edits that leave the stable points alone give the
+    library's image exactly (so the exported points reproduce it); dragging the nose group
+    moves the nose, where the library's refit would move the eyes instead."""
+    neutral = np.asarray(model.points[0], dtype=float)
+    smile = neutral.copy()
+    smile[48] += (-4, -4)
+    smile[54] += (4, -4)
+    r = client.post("/api/render", json=body(model, smile, format="png"))
+    assert np.array_equal(decode(r.content), synth.synthesize(smile, "auto")[0])
+    assert json.loads(r.headers["x-studio"])["pose_shift"] == 0
+
+    nose = list(range(27, 36))
+    moved = neutral.copy()
+    moved[nose] += (0, 6)
+    r = client.post("/api/render", json=body(model, moved, format="png"))
+    shown = decode(r.content)
+    meta = json.loads(r.headers["x-studio"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        refit, _ = synth.synthesize(moved, "auto")
+        still, _ = synth.synthesize(neutral, "auto")
+    # The library (pose refitted) would move the nose by a fraction and the other points
+    # (eyes, mouth) the other way; pose_shift reports by how much.
+    canonical = apply_affine(model.pose_similarity(moved), moved)
+    others = [i for i in range(68) if i not in nose]
+    assert meta["pose_shift"] == pytest.approx(
+        np.sqrt(((canonical - moved) ** 2).sum(1)).max(), abs=0.01
+    )
+    assert np.abs(canonical[others] - neutral[others]).max() > 2
+    # Here the eyes stay: their box changes far less than under the refit.
+    p = neutral
+    eyes = (
+        round(p[36:48, 0].min()) - 3,
+        round(p[17:27, 1].max()),
+        round(p[36:48, 0].max()) + 3,
+        round(p[36:48, 1].max()) + 3,
+    )
+    fixed_change = box_change(still, shown, eyes)
+    refit_change = box_change(still, refit, eyes)
+    print(f"\nnose group 6 px down: eyes box {fixed_change:.2f} (refit {refit_change:.2f}) grey")
+    assert fixed_change < 0.3 * refit_change
+
+
+def test_the_region_overlay_lines_up_with_the_face_shown(model, synth, server, client):
+    """The overlay's region at every pixel is the region the synthesized face shows there:
+    a label image in the reference geometry, rendered by the synthesizer onto the same points
+    (its warp), gives the overlay's labels inside every region.  The tiles drawn on the canvas
+    box (the old overlay) do not, once the mouth is dragged."""
+    import cv2
+
+    _, state = server
+    neutral = np.asarray(model.points[0], dtype=float)
+    pts = neutral.copy()
+    lower = [5, 6, 7, 8, 9, 10, 11, 56, 57, 58, 65, 66, 67]
+    pts[lower] += (0, 0.1 * np.ptp(neutral[:17, 0]))
+    r = client.post("/api/regions", json=body(model, pts))
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    overlay = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert overlay.shape == tuple(model.frame_size) and overlay.dtype == np.uint8
+    assert np.array_equal(overlay, state.region_map(pts))
+    assert set(np.unique(overlay)) <= set(range(model.n_regions + 1))
+
+    canvas = np.zeros((*model.canvas_shape, 3), np.float32)
+    canvas[..., 0] = state.canvas_labels * 8 / 255
+    canvas[..., 1:] = 0.5
+    shown = state.synth.render(canvas, state.synth.canvas_points(pts))[..., 0].astype(int)
+    label = np.rint(shown / 8).astype(int)
+    # Inside a region (label constant over 3x3, a multiple of 8: the face, not its blend
+    # into the neutral frame), where the overlay has a region.
+    exact = np.abs(shown - 8 * label) <= 1
+    flat = (cv2.erode(label.astype(np.uint8), np.ones((3, 3))) == label) & (
+        cv2.dilate(label.astype(np.uint8), np.ones((3, 3))) == label
+    )
+    inside = exact & flat & (label > 0) & (overlay > 0)
+    agree = (overlay[inside] == label[inside]).mean()
+    x0, y0, bw, bh = model.box
+    rows = np.linspace(0, bh, model.config.grid + 1).round().astype(int)
+    cols = np.linspace(0, bw, model.config.grid + 1).round().astype(int)
+    tiles = np.repeat(np.repeat(np.asarray(model.regions) + 1, np.diff(rows), 0), np.diff(cols), 1)
+    boxed = np.zeros_like(overlay)
+    boxed[y0 : y0 + bh, x0 : x0 + bw] = tiles
+    old = (boxed[inside] == label[inside]).mean()
+    print(
+        f"\noverlay agrees with the face on {agree:.2%} of {inside.sum()} px, "
+        f"the box tiles on {old:.2%}"
+    )
+    assert inside.sum() > 2000 and agree > 0.995 and 1 - old > 5 * (1 - agree) + 0.003
 
 
 def test_model_info_lists_points_groups_regions_and_prototypes(model, client):
@@ -524,7 +617,7 @@ def test_malformed_requests_then_the_page_still_works(model, page, server):
     assert box_change(before, canvas_image(page), boxes["mouth"]) > 2.0
 
 
-def test_prototype_click_intensity_regions_clamp_and_keyframes(model, page):
+def test_prototype_click_intensity_regions_clamp_and_keyframes(model, page, server):
     page.locator("#thumbs img").nth(3).click()
     page.evaluate("studio.idle()")
     p3 = np.asarray(model.points[3], dtype=float)
@@ -543,13 +636,20 @@ def test_prototype_click_intensity_regions_clamp_and_keyframes(model, page):
     drag(page, 8, dy=60)
     notice = page.locator("#clamp")
     assert notice.is_visible() and "region" in notice.inner_text()
-    # Hovering the overlay shows a region's top prototypes.
+    # The overlay is the server's region map for the points shown (warped like the face);
+    # hovering it shows a region's top prototypes.
     page.check("#show-regions")
+    page.evaluate("studio.idle()")
+    labels = np.array(page.evaluate("Array.from(studio.regions.labels)"), dtype=np.uint8)
+    shown_pts = np.array(page.evaluate("studio.base"))
+    assert np.array_equal(labels.reshape(model.frame_size), server[1].region_map(shown_pts))
     box = page.locator("#points").bounding_box()
-    mouth = model.points[0][62]
+    mouth = shown_pts[62]
     page.mouse.move(box["x"] + mouth[0], box["y"] + mouth[1])
     tip = page.locator("#tooltip")
     assert tip.is_visible() and "region" in tip.inner_text()
+    r = labels.reshape(model.frame_size)[int(mouth[1]), int(mouth[0])] - 1
+    assert tip.inner_text().startswith(page.evaluate(f"studio.info.region_names[{r}]"))
     # Two keyframes, render, download.
     page.fill("#kf-duration", "0.2")
     page.click("#kf-add")
@@ -639,3 +739,37 @@ def test_shift_drag_moves_the_group_and_the_mix_slider_blends_prototypes(model, 
     page.evaluate("studio.idle()")
     protos = np.array(page.evaluate("studio.info.prototypes.map(p => p.points)"))
     assert np.allclose(page.evaluate("studio.base"), 0.75 * protos[1] + 0.25 * protos[2])
+
+
+def test_dragging_the_nose_moves_the_nose_not_the_head(model, synth, page):
+    """Drag the nose group down: the page's nose points move with the mouse, no other point
+    moves, and the image's eyes stay (the studio keeps the neutral's head pose).  Exporting
+    the points then says that the CLI, which fits a pose on them, would show a shifted face."""
+    neutral = np.asarray(model.points[0], dtype=float)
+    page.select_option("#group", "nose")
+    box = page.locator("#points").bounding_box()
+    x, y = box["x"] + neutral[33, 0], box["y"] + neutral[33, 1] + 20  # anywhere: below the nose
+    page.mouse.move(x, y)
+    page.mouse.down()
+    for k in range(1, 7):
+        page.mouse.move(x, y + k)
+    page.mouse.up()
+    page.evaluate("studio.idle()")
+    moved = np.array(page.evaluate("studio.base")) - neutral
+    assert np.allclose(moved[27:36], [0, 6], atol=0.5)
+    assert np.allclose(np.delete(moved, range(27, 36), axis=0), 0)
+    # The image is the synthesis with the head kept, not the library's refitted one.
+    after = canvas_image(page).astype(float)
+    pts = neutral + moved
+    kept, _ = NeutralPoseSynthesizer.sharing(synth).synthesize(pts, "auto")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        refit, _ = synth.synthesize(pts, "auto")
+    err, off = np.abs(after - kept), np.abs(after - refit).mean()
+    print(f"\npage vs head kept: {err.mean():.2f}, vs refit: {off:.2f} grey")
+    assert err.mean() < JPEG_MEAN and np.percentile(err, 99) < JPEG_P99 and off > 2 * JPEG_MEAN
+    assert page.locator("#pose-note").is_hidden()
+    with page.expect_download():
+        page.click("#export-json")
+    note = page.locator("#pose-note")
+    assert note.is_visible() and "moved by up to" in note.inner_text()

@@ -9,6 +9,20 @@ request of every client (an older one still waiting for the synthesizer answers 
 round trip per drag: ``POST /api/render`` answers the JPEG in the body and the metadata
 (weights per region, clamped regions) as JSON in the ``X-Studio`` header.
 
+The head stays where the neutral's is
+-------------------------------------
+The library removes head pose by a similarity fitted on the stable points (nose, eye
+corners), which is right for tracked frames, where the head moves.  In the studio the head
+does not move: the person edits an expression in the neutral's framing, and when they drag the
+nose tip they mean the nose tip, not a head motion that the refit would read into it (dragging
+the nose group 10 px down moved it 4 px and the eyes 6 px up).  So the studio synthesizes with
+the pose fixed at the neutral's (:class:`NeutralPoseSynthesizer`): the points the page holds
+are where the face shows them.  Every edit that leaves the stable points alone (smiles,
+frowns, lids, brows, jaw, prototypes, which the page gets in the neutral's head position) has
+the identity as its pose fit, so ``facedetail synthesize --points`` on the exported points gives
+the same image; the render metadata reports ``pose_shift``, how far that refit would move the
+face, so the page can say so when the stable points were moved.
+
 Every request is validated (pydantic): body size, point count equal to the model's, finite
 numbers within a box one frame size around the frame, mode from :data:`MODES`, keyframe
 count and durations.  A bad request gets a 4xx with a one-line JSON ``{"error": ...}``;
@@ -20,6 +34,7 @@ Routes
 ``GET /api/model``        what the page needs: points, prototypes, groups, regions, modes
 ``GET /api/thumb/{i}``    a prototype's thumbnail (JPEG)
 ``POST /api/render``      points + mode (+ compare mode) -> JPEG or PNG, metadata header
+``POST /api/regions``     points -> the region map in the face's displayed geometry (PNG)
 ``POST /api/video``       keyframes -> a render job (one at a time); ``GET /api/video/{id}``
                           its progress, ``GET /api/video/{id}/mp4`` the file
 """
@@ -50,14 +65,16 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 # The library names the studio builds on, each imported in this one place.
-from ..alignment import apply_affine, ycc_to_rgb
+from .._beier_neely import field_map
+from ..alignment import apply_affine, border_lines, warp_lines, ycc_to_rgb
 from ..animation import animate
 from ..errors import ClampWarning, InputError
 from ..io import write_video
 from ..model_file import load_model
+from ..regions import tile_edges
 from ..synthesis import MODES, Synthesizer
 
-__all__ = ["DRAG_GROUPS", "StudioLimits", "create_app", "serve"]
+__all__ = ["DRAG_GROUPS", "NeutralPoseSynthesizer", "StudioLimits", "create_app", "serve"]
 
 STATIC = Path(__file__).with_name("static")
 
@@ -101,6 +118,72 @@ class StudioLimits:
 Point = tuple[float, float]
 
 
+class NeutralPoseSynthesizer(Synthesizer):
+    """A :class:`~facedetail.synthesis.Synthesizer` whose head pose is fixed at the neutral's.
+
+    Why: the studio's points are edits made in the neutral's framing (see the module's
+    notes), so the pose fit on the stable points must not turn a dragged nose or eye corner
+    into a head motion.  Only :meth:`canvas_points` differs; :meth:`synthesize` and the
+    animation path go through it.
+
+    Example
+    -------
+    >>> synth = NeutralPoseSynthesizer.sharing(Synthesizer(model))  # doctest: +SKIP
+    >>> frame, sel = synth.synthesize(points, "auto")  # doctest: +SKIP
+    """
+
+    @classmethod
+    def sharing(cls, synth: Synthesizer) -> NeutralPoseSynthesizer:
+        """One over the same model arrays, masks and cache as ``synth`` (nothing recomputed).
+
+        Every slot and instance attribute is shared, so the two are one synthesizer as far as
+        thread safety goes: use them under the same lock.
+        """
+        if isinstance(synth, cls):
+            return synth
+        new = object.__new__(cls)
+        for klass in type(synth).__mro__:
+            for slot in getattr(klass, "__slots__", ()):
+                if hasattr(synth, slot):
+                    object.__setattr__(new, slot, getattr(synth, slot))
+        new.__dict__.update(getattr(synth, "__dict__", {}))
+        return new
+
+    def canvas_points(self, points: np.ndarray) -> np.ndarray:
+        """Frame control points to extended canvas points, the head left where it is.
+
+        Raises
+        ------
+        InputError
+            For the wrong number of points, or a point that is not a number.
+        """
+        m = self.model
+        points = np.asarray(points, dtype=np.float64)
+        if points.shape != (m.scheme.n_points, 2):
+            raise InputError(
+                f"target has {points.shape[0] if points.ndim == 2 else '?'} "
+                f"control points, the model {m.scheme.n_points}"
+            )
+        if not np.isfinite(points).all():
+            bad = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
+            raise InputError(f"target control point {bad} is not a number")
+        return m.scheme.extend(points) - np.array(m.box[:2], dtype=np.float64)
+
+
+def pose_shift(model, points: np.ndarray) -> float:
+    """How far (px, the largest over the points) the library's pose fit on the stable points
+    would move these points: 0 when the stable points are the neutral's.
+
+    Example
+    -------
+    >>> pose_shift(model, model.points[0])  # doctest: +SKIP
+    0.0
+    """
+    points = np.asarray(points, dtype=np.float64)
+    moved = apply_affine(model.pose_similarity(points), points)
+    return float(np.sqrt(((moved - points) ** 2).sum(1)).max())
+
+
 def _check_mode(v: str | None) -> str | None:
     if v is not None and v not in MODES:
         raise ValueError(f"mode must be one of {', '.join(MODES)}, got {v!r}")
@@ -123,6 +206,12 @@ class RenderRequest(_Strict):
     drop_stale: bool = True
 
     _mode = field_validator("mode", "compare")(_check_mode)
+
+
+class RegionsRequest(_Strict):
+    """The points whose face the region overlay must line up with."""
+
+    points: list[Point] = Field(max_length=10_000)
 
 
 class Keyframe(_Strict):
@@ -226,7 +315,8 @@ def _neutral_pose(model, points: np.ndarray) -> np.ndarray:
 
 
 def _encode(image: np.ndarray, fmt: str, quality: int) -> bytes:
-    bgr = np.ascontiguousarray(image[..., ::-1])
+    """JPEG or PNG bytes of an RGB (or single-channel) uint8 image."""
+    bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
     if fmt == "png":
         ok, buf = cv2.imencode(".png", bgr)
     else:
@@ -331,7 +421,7 @@ class StudioState:
 
     def __init__(self, model, synth: Synthesizer | None, limits: StudioLimits, workdir: Path):
         self.model = model
-        self.synth = synth or Synthesizer(model)
+        self.synth = NeutralPoseSynthesizer.sharing(synth or Synthesizer(model))
         self.limits = limits
         self.workdir = workdir
         # One synthesis at a time: the machine has 2 cores and the synthesizer's kernels use
@@ -352,6 +442,15 @@ class StudioState:
         self.prototype_points = [
             _neutral_pose(model, np.asarray(p, dtype=np.float64)) for p in model.points
         ]
+        # The region map on the canvas (label + 1, 0 outside the face) and the reference
+        # shape's warp lines: the overlay is warped like the face, from the reference geometry
+        # onto the shown points.
+        bh, bw = model.canvas_shape
+        rows, cols = tile_edges((bh, bw), model.config.grid)
+        tiles = (np.asarray(model.regions) + 1).astype(np.uint8)
+        self.canvas_labels = np.repeat(np.repeat(tiles, np.diff(rows), 0), np.diff(cols), 1)
+        self.border = border_lines((bh, bw))
+        self.reference_lines = warp_lines(model.segments, model.reference, self.border)
 
     def _thumb(self, i: int) -> bytes:
         rgb = np.clip(ycc_to_rgb(self.model.images[i]), 0, 1)
@@ -425,8 +524,44 @@ class StudioState:
             "residual": [round(float(v), 2) for v in residual],
             "clamped": [{"region": r, "name": self.region_names[r]} for r in clamped],
             "region_modes": list(getattr(sel, "modes", [])),
+            "pose_shift": round(pose_shift(self.model, points), 2),
         }
         return body, meta
+
+    def region_map(self, points: np.ndarray) -> np.ndarray:
+        """The region of every frame pixel where the face for ``points`` shows it.
+
+        The region map lives on the tile grid of the reference geometry; the face shown is
+        that geometry warped onto the points, so the map is warped by the same Beier-Neely
+        field (evaluated every 4 px: an overlay does not need the face's accuracy).
+
+        Returns
+        -------
+        ndarray, (H, W) uint8
+            Region + 1; 0 where no region is (outside the face and the canvas).
+        """
+        m = self.model
+        target = self.synth.canvas_points(points)
+        src = field_map(
+            warp_lines(m.segments, target, self.border),
+            self.reference_lines,
+            m.canvas_shape,
+            *m.config.warp,
+            step=max(4, int(getattr(self.synth, "warp_step", 4))),
+        )
+        warped = cv2.remap(
+            self.canvas_labels,
+            src[..., 0],
+            src[..., 1],
+            cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
+        h, w = m.frame_size
+        x0, y0, bw, bh = m.box
+        out = np.zeros((h, w), np.uint8)
+        out[y0 : y0 + bh, x0 : x0 + bw] = warped
+        return out
 
     # ------------------------------------------------------------------ video
     def start_video(self, points: np.ndarray, mode: str) -> _VideoJob:
@@ -469,7 +604,7 @@ class StudioState:
         arrays; its own caches make it independent of the drags' synthesizer and lock)."""
         with self._video_guard:
             if self._video_synth is None:
-                self._video_synth = Synthesizer(self.model)
+                self._video_synth = NeutralPoseSynthesizer(self.model)
             return self._video_synth
 
     def close(self) -> None:
@@ -645,6 +780,16 @@ def create_app(
                 "Cache-Control": "no-store",
             },
         )
+
+    @app.post("/api/regions")
+    async def regions(req: RegionsRequest):
+        try:
+            pts = state.check_points(req.points)
+        except InputError as exc:
+            return error(422, str(exc))
+        labels = await anyio.to_thread.run_sync(state.region_map, pts)
+        png = _encode(labels, "png", 0)
+        return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
     @app.post("/api/video")
     async def video(req: VideoRequest):

@@ -34,6 +34,8 @@ const S = {
   errors: [],
   renders: 0,
   idleResolvers: [],
+  // The region overlay: labels (region + 1 per frame pixel) warped like the face shown.
+  regions: { labels: null, key: "", inFlight: false, dirty: false, fetched: 0 },
 };
 window.studio = S;
 
@@ -170,7 +172,7 @@ async function send() {
 }
 
 function settleIdle() {
-  if (S.inFlight || S.dirty) return;
+  if (S.inFlight || S.dirty || S.regions.inFlight) return;
   const r = S.idleResolvers;
   S.idleResolvers = [];
   r.forEach((f) => f());
@@ -201,6 +203,7 @@ function draw(bitmap, meta) {
   S.lastMeta = meta;
   paintViews();
   showClamp(meta);
+  if (!drag) updateRegions();
 }
 
 function paintViews() {
@@ -342,32 +345,91 @@ function onUp() {
     updateButtons();
   }
   drag = null;
+  updateRegions();
 }
 
 // ---------------------------------------------------------------- regions
-const regionColours = [];
+// The region map lives in the reference geometry; the server warps it onto the shown points
+// (as the face is warped) and answers a PNG of region + 1 per pixel.  Fetched when the overlay
+// is on and the points changed, one request at a time, not while dragging.
+const regionColours = []; // [r, g, b] per region
+function hslColour(h, s, l) {
+  const k = (n) => (n + h / 30) % 12;
+  const a = s * Math.min(l, 1 - l);
+  const f = (n) => l - a * Math.max(-1, Math.min(k(n) - 3, 9 - k(n), 1));
+  return [Math.round(255 * f(0)), Math.round(255 * f(8)), Math.round(255 * f(4))];
+}
+async function updateRegions() {
+  const R = S.regions;
+  if (!$("show-regions").checked) return;
+  const points = shownPoints();
+  const key = JSON.stringify(points);
+  if (key === R.key) return;
+  if (R.inFlight) {
+    R.dirty = true;
+    return;
+  }
+  R.inFlight = true;
+  R.dirty = false;
+  try {
+    const res = await fetch("/api/regions", {
+      method: "POST",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify({ points }),
+    });
+    if (res.ok) {
+      const opts = { colorSpaceConversion: "none", premultiplyAlpha: "none" };
+      const bitmap = await createImageBitmap(await res.blob(), opts);
+      const W = S.info.frame.width, H = S.info.frame.height;
+      const c = document.createElement("canvas");
+      c.width = W;
+      c.height = H;
+      const ctx = c.getContext("2d", { willReadFrequently: true });
+      ctx.drawImage(bitmap, 0, 0);
+      bitmap.close();
+      const rgba = ctx.getImageData(0, 0, W, H).data;
+      const labels = new Uint8Array(W * H);
+      for (let i = 0; i < labels.length; i++) labels[i] = rgba[4 * i];
+      R.labels = labels;
+      R.key = key;
+      R.fetched += 1;
+      paintRegions();
+    } else {
+      S.errors.push("regions " + res.status);
+    }
+  } catch (err) {
+    S.errors.push(String(err));
+  } finally {
+    R.inFlight = false;
+  }
+  if (R.dirty && !drag) updateRegions();
+  else settleIdle();
+}
 function paintRegions() {
   const layer = $("regions-layer");
   const ctx = layer.getContext("2d");
   ctx.clearRect(0, 0, layer.width, layer.height);
-  if (!$("show-regions").checked) return;
-  const [x0, y0, bw, bh] = S.info.box;
-  const G = S.info.grid;
-  const tw = bw / G, th = bh / G;
-  S.info.regions.forEach((row, i) =>
-    row.forEach((r, j) => {
-      if (r < 0) return;
-      ctx.fillStyle = regionColours[r];
-      ctx.fillRect(x0 + j * tw, y0 + i * th, tw + 0.5, th + 0.5);
-    }),
-  );
+  const labels = S.regions.labels;
+  if (!$("show-regions").checked || !labels) return;
+  const img = ctx.createImageData(layer.width, layer.height);
+  const d = img.data;
+  for (let i = 0; i < labels.length; i++) {
+    const r = labels[i];
+    if (!r) continue;
+    const c = regionColours[r - 1];
+    d[4 * i] = c[0];
+    d[4 * i + 1] = c[1];
+    d[4 * i + 2] = c[2];
+    d[4 * i + 3] = 90;
+  }
+  ctx.putImageData(img, 0, 0);
 }
 function regionAt(x, y) {
-  const [x0, y0, bw, bh] = S.info.box;
-  const G = S.info.grid;
-  const j = Math.floor(((x - x0) / bw) * G), i = Math.floor(((y - y0) / bh) * G);
-  if (i < 0 || j < 0 || i >= G || j >= G) return -1;
-  return S.info.regions[i][j];
+  const labels = S.regions.labels;
+  const W = S.info.frame.width, H = S.info.frame.height;
+  const i = Math.floor(y), j = Math.floor(x);
+  if (!labels || i < 0 || j < 0 || i >= H || j >= W) return -1;
+  return labels[i * W + j] - 1;
 }
 function hoverRegion(ev) {
   const tip = $("tooltip");
@@ -447,6 +509,15 @@ async function exportPng() {
 function exportJson() {
   const doc = pointsDocument(shownPoints());
   download(new Blob([JSON.stringify(doc)], { type: "application/json" }), "facedetail-studio-points.json");
+  // The studio keeps the head where the neutral's is; the CLI fits a pose on the stable points
+  // (nose, eye corners), which moves the face when those were dragged.  Say by how much.
+  const shift = S.lastMeta ? S.lastMeta.pose_shift : 0;
+  const el = $("pose-note");
+  el.hidden = !(shift > 0.5);
+  el.textContent = el.hidden
+    ? ""
+    : `The nose or eye-corner points were moved: facedetail synthesize --points fits the ` +
+      `head pose on them, so its image shows this face moved by up to ${shift.toFixed(1)} px.`;
 }
 
 // -------------------------------------------------------------- keyframes
@@ -544,7 +615,7 @@ async function init() {
   S.neutral = clone(S.info.neutral);
   S.base = clone(S.info.neutral);
   const nr = S.info.region_names.length;
-  for (let r = 0; r < nr; r++) regionColours.push(`hsla(${(r * 137.5) % 360}, 80%, 55%, 0.35)`);
+  for (let r = 0; r < nr; r++) regionColours.push(hslColour((r * 137.5) % 360, 0.8, 0.55));
 
   const group = $("group");
   const its = document.createElement("option");
@@ -619,7 +690,10 @@ async function init() {
     }
   }, 900);
   $("zoom-on").addEventListener("change", paintZoom);
-  $("show-regions").addEventListener("change", paintRegions);
+  $("show-regions").addEventListener("change", () => {
+    paintRegions();
+    updateRegions();
+  });
   $("show-points").addEventListener("change", (e) => svg.classList.toggle("hidden", !e.target.checked));
   $("mix").addEventListener("pointerdown", () => pushHistory());
   $("mix").addEventListener("input", mix);
