@@ -2,8 +2,8 @@
 
 Usage::
 
-    PYTHONPATH=src python benchmarks/studio_latency.py MODEL.fdm [--seconds 10] [--load 2000]
-        [--screenshot docs/studio.png]
+    nice -n 15 env PYTHONPATH=src python benchmarks/studio_latency.py MODEL.fdm [--seconds 10]
+        [--modes auto,blend] [--load 2000] [--screenshot docs/studio.png] [--json out.json]
 
 Latency: Chromium (Debian's, through Playwright) drags the lower-lip point continuously (a
 mouse move every 16 ms along a loop of +-25 px) for ``--seconds``; the page logs, for every
@@ -16,12 +16,17 @@ Load: ``--load`` drag requests from 4 concurrent clients (each keeps 2 in flight
 127.0.0.1; every answer counted (200 rendered or 409 stale), resident memory of the server
 process before and after, and whether the newest request of every client got the image of its
 points (mean error against the library's image under the JPEG tolerance).
+
+The machine's load average at the start and the end is printed with the numbers (it is
+shared; rerun before and after a change at a similar load).  The smile, frown and wink session
+(the issue's "done when") is ``benchmarks/studio_session.py``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -65,6 +70,10 @@ def drag_continuously(page, index: int, seconds: float) -> dict:
         "round_trip_ms": {"median": round(float(np.median(rt)), 1), "p90": _p(rt, 90)},
         "server_ms": {"median": round(float(np.median(srv)), 1), "p90": _p(srv, 90)},
         "max_requests_behind": int(max(s["behind"] for s in stats)),
+        "images_by_requests_behind": {
+            str(k): [s["behind"] for s in stats].count(k)
+            for k in sorted({s["behind"] for s in stats})
+        },
         "stale_answers": len([e for e in page.evaluate("studio.errors") if "stale" in e]),
     }
 
@@ -82,35 +91,6 @@ def drag_by(page, index: int, dx: float, dy: float, shift: bool = False) -> None
     if shift:
         page.keyboard.up("Shift")
     page.evaluate("studio.idle()")
-
-
-def make_expressions(page, neutral: np.ndarray, out: Path) -> dict:
-    """A smile, a frown and a wink made with the mouse and exported (PNG + JSON), timed."""
-    out.mkdir(parents=True, exist_ok=True)
-    lid = float(neutral[41, 1] - neutral[37, 1])
-    recipes = {
-        "smile": [(48, -10, -14), (54, 10, -14)],
-        "frown": [(48, 0, 8), (54, 0, 8), (21, 4, 7), (22, -4, 7)],
-        "wink": [(37, 0, lid), (38, 0, lid)],
-    }
-    times = {}
-    t_all = time.perf_counter()
-    for name, moves in recipes.items():
-        t0 = time.perf_counter()
-        page.click("#reset")
-        page.evaluate("studio.idle()")
-        for index, dx, dy in moves:
-            drag_by(page, index, dx, dy)
-        for button, suffix in (("#export-png", "png"), ("#export-json", "json")):
-            with page.expect_download() as dl:
-                page.click(button)
-            dl.value.save_as(out / f"{name}.{suffix}")
-        times[name] = round(time.perf_counter() - t0, 2)
-    return {
-        "seconds_each": times,
-        "seconds_total": round(time.perf_counter() - t_all, 2),
-        "exports": str(out),
-    }
 
 
 def _p(a, q) -> float:
@@ -198,7 +178,7 @@ def main() -> None:
     ap.add_argument("--modes", default="auto,blend")
     ap.add_argument("--load", type=int, default=0, help="drag requests of the load test")
     ap.add_argument("--screenshot", help="save a screenshot of a smile (PNG)")
-    ap.add_argument("--expressions", help="folder: make, time and export a smile, frown, wink")
+    ap.add_argument("--json", help="also write the result to this file")
     args = ap.parse_args()
 
     model = load_model(args.model)
@@ -206,7 +186,11 @@ def main() -> None:
     for mode in ("enhance", "stats"):  # compile the kernels, as serve() does
         synthesize_checked(synth, np.asarray(model.points[0], dtype=float), mode)
     app = create_app(model, synth)
-    result: dict = {"model": str(args.model), "frame": list(model.frame_size)}
+    result: dict = {
+        "model": str(args.model),
+        "frame": list(model.frame_size),
+        "load_average_at_start": [round(v, 2) for v in os.getloadavg()],
+    }
     from playwright.sync_api import sync_playwright
 
     with running(app) as url, sync_playwright() as p:
@@ -214,9 +198,6 @@ def main() -> None:
         page = browser.new_page(viewport={"width": 1300, "height": 960}, accept_downloads=True)
         page.goto(url + "/")
         page.wait_for_selector("body[data-ready='1']", timeout=120_000)
-        if args.expressions:
-            neutral = np.asarray(model.points[0], dtype=float)
-            result["expressions"] = make_expressions(page, neutral, Path(args.expressions))
         for mode in args.modes.split(","):
             page.select_option("#mode", mode)
             page.evaluate("studio.idle()")
@@ -237,7 +218,11 @@ def main() -> None:
         browser.close()
         if args.load:
             result["load"] = load_test(url, model, synth, args.load)
-    print(json.dumps(result, indent=1))
+    result["load_average_at_end"] = [round(v, 2) for v in os.getloadavg()]
+    text = json.dumps(result, indent=1)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    print(text)
 
 
 if __name__ == "__main__":

@@ -732,6 +732,22 @@ def test_shift_drag_moves_the_group_and_the_mix_slider_blends_prototypes(model, 
     moved = base - neutral
     assert np.allclose(moved[48:68], [0, 10], atol=1.0)  # the whole mouth, 10 px down
     assert np.allclose(moved[:48], 0)  # nothing else
+    # Ctrl-click picks a mouth corner and its inner corner (3.5 px apart here, their circles
+    # overlap: the nearest centre is picked); dragging one moves both.
+    page.click("#reset")
+    page.evaluate("studio.idle()")
+    page.keyboard.down("Control")
+    for i in (48, 60):
+        b = page.locator("#points circle").nth(i).bounding_box()
+        page.mouse.click(b["x"] + b["width"] / 2, b["y"] + b["height"] / 2)
+    page.keyboard.up("Control")
+    assert page.locator("#points circle.selected").count() == 2
+    drag(page, 48, dx=-3, dy=-4, steps=4)
+    moved = np.array(page.evaluate("studio.base")) - neutral
+    assert np.allclose(moved[[48, 60]], [-3, -4], atol=1.0)
+    assert np.allclose(np.delete(moved, [48, 60], axis=0), 0)
+    page.keyboard.press("Escape")
+    assert page.locator("#points circle.selected").count() == 0
     page.click("#reset")
     page.select_option("#mix-a", "1")
     page.select_option("#mix-b", "2")

@@ -14,14 +14,15 @@ The head stays where the neutral's is
 The library removes head pose by a similarity fitted on the stable points (nose, eye
 corners), which is right for tracked frames, where the head moves.  In the studio the head
 does not move: the person edits an expression in the neutral's framing, and when they drag the
-nose tip they mean the nose tip, not a head motion that the refit would read into it (dragging
-the nose group 10 px down moved it 4 px and the eyes 6 px up).  So the studio synthesizes with
-the pose fixed at the neutral's (:class:`NeutralPoseSynthesizer`): the points the page holds
-are where the face shows them.  Every edit that leaves the stable points alone (smiles,
-frowns, lids, brows, jaw, prototypes, which the page gets in the neutral's head position) has
-the identity as its pose fit, so ``facedetail synthesize --points`` on the exported points gives
-the same image; the render metadata reports ``pose_shift``, how far that refit would move the
-face, so the page can say so when the stable points were moved.
+nose tip they mean the nose tip, not a head motion that the refit would read into it (on
+man-mouth, dragging the nose group 10 px down moved it 2.3 px and the other points up to
+14.5 px the other way).  So the studio synthesizes with the pose fixed at the neutral's
+(:class:`NeutralPoseSynthesizer`): the points the page holds are where the face shows them.
+Every edit that leaves the stable points alone (smiles, frowns, lids, brows, jaw; prototypes,
+which the page gets in the neutral's head position) has the identity as its pose fit, so
+``facedetail synthesize --points`` on the exported points gives the same image; the render
+metadata reports ``pose_shift``, how far that refit would move the face, so the page can say so
+when the stable points were moved.
 
 Every request is validated (pydantic): body size, point count equal to the model's, finite
 numbers within a box one frame size around the frame, mode from :data:`MODES`, keyframe
@@ -78,8 +79,19 @@ __all__ = ["DRAG_GROUPS", "NeutralPoseSynthesizer", "StudioLimits", "create_app"
 
 STATIC = Path(__file__).with_name("static")
 
-#: The scheme's groups the page offers to drag together (the coarse ones, not their halves).
-DRAG_GROUPS = ("jaw", "brows", "nose", "eyes", "mouth")
+#: The scheme's groups the page offers to drag together: the coarse ones first (shift-drag
+#: moves a point's first group), then the brows' and eyes' halves (one brow, one eye).
+DRAG_GROUPS = (
+    "jaw",
+    "brows",
+    "nose",
+    "eyes",
+    "mouth",
+    "right_brow",
+    "left_brow",
+    "right_eye",
+    "left_eye",
+)
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 _log = logging.getLogger("facedetail.studio")

@@ -29,6 +29,7 @@ const S = {
   history: [],
   future: [],
   keyframes: [],
+  selected: new Set(), // point indices picked with ctrl-click, dragged together
   scale: 1,
   stats: [], // {seq, latency, roundTrip, behind}
   errors: [],
@@ -302,15 +303,51 @@ function framePos(ev) {
   return [(ev.clientX - r.left) / S.scale, (ev.clientY - r.top) / S.scale];
 }
 
+// Ctrl-click (Cmd-click) picks points into a selection; dragging one of them moves them all
+// (a mouth corner with its inner corner, the inner ends of the brows).  Escape clears it.
+function toggleSelected(i) {
+  if (S.selected.has(i)) S.selected.delete(i);
+  else S.selected.add(i);
+  circles.forEach((c, k) => c.classList.toggle("selected", S.selected.has(k)));
+}
+function clearSelected() {
+  S.selected.clear();
+  circles.forEach((c) => c.classList.remove("selected"));
+}
+
+// The point under the pointer: the nearest centre within a circle's reach (not the topmost
+// circle, which hides a close neighbour: a mouth corner under its inner corner).
+function pointAt(ev) {
+  const [x, y] = framePos(ev);
+  const pts = shownPoints();
+  const reach = 4.5;
+  let best = -1, bestD = reach * reach;
+  pts.forEach((p, i) => {
+    const d = (p[0] - x) ** 2 + (p[1] - y) ** 2;
+    if (d <= bestD) {
+      best = i;
+      bestD = d;
+    }
+  });
+  return best;
+}
+
 let drag = null;
 function onDown(ev) {
-  const target = ev.target.closest("circle");
+  const hit = pointAt(ev);
   const sel = $("group").value;
   let moving = null;
+  if (hit >= 0 && (ev.ctrlKey || ev.metaKey)) {
+    ev.preventDefault();
+    toggleSelected(hit);
+    return;
+  }
   if (sel !== "point" && sel !== "its-group" && S.info.groups[sel]) moving = S.info.groups[sel];
-  else if (target) {
-    const i = +target.dataset.index;
-    moving = ev.shiftKey || sel === "its-group" ? groupOf(i) : [i];
+  else if (hit >= 0) {
+    const i = hit;
+    if (ev.shiftKey || sel === "its-group") moving = groupOf(i);
+    else if (S.selected.has(i)) moving = [...S.selected];
+    else moving = [i];
   }
   if (!moving) return;
   if (S.intensity < 0.05) {
@@ -710,6 +747,7 @@ async function init() {
   $("kf-add").onclick = addKeyframe;
   $("kf-render").onclick = renderVideo;
   document.addEventListener("keydown", (e) => {
+    if (e.key === "Escape") clearSelected();
     if ((e.ctrlKey || e.metaKey) && e.key.toLowerCase() === "z") {
       e.preventDefault();
       if (e.shiftKey) redo();
