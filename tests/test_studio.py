@@ -128,6 +128,21 @@ def test_png_render_is_the_library_image_exactly(model, synth, client):
     assert np.array_equal(decode(r.content), exact)
 
 
+def test_a_cropped_render_is_the_face_box_over_the_background(model, client):
+    """The page's drag loop asks for the face box only; with the neutral frame it has from
+    /api/background it makes the full image, exactly the uncropped one."""
+    pts = np.asarray(model.points[0], dtype=float)
+    pts[57] += (0, 4)
+    full = client.post("/api/render", json=body(model, pts, format="png"))
+    crop = client.post("/api/render", json=body(model, pts, format="png", crop=True))
+    x0, y0, w, h = json.loads(crop.headers["x-studio"])["box"]
+    assert [x0, y0, w, h] == [int(v) for v in model.box]
+    made = decode(client.get("/api/background").content)
+    assert np.array_equal(made, model.neutral_frame)
+    made[y0 : y0 + h, x0 : x0 + w] = decode(crop.content)
+    assert np.array_equal(made, decode(full.content))
+
+
 @pytest.mark.parametrize(
     ("payload", "status", "message"),
     [

@@ -34,7 +34,9 @@ Routes
 ``GET /``                 the page; ``/static/*`` its script and style
 ``GET /api/model``        what the page needs: points, prototypes, groups, regions, modes
 ``GET /api/thumb/{i}``    a prototype's thumbnail (JPEG)
-``POST /api/render``      points + mode (+ compare mode) -> JPEG or PNG, metadata header
+``GET /api/background``   the neutral frame (PNG): every image outside the face box
+``POST /api/render``      points + mode (+ compare mode) -> JPEG or PNG (the frame, or with
+                          ``crop`` only the face box), metadata header
 ``POST /api/regions``     points -> the region map in the face's displayed geometry (PNG)
 ``POST /api/video``       keyframes -> a render job (one at a time); ``GET /api/video/{id}``
                           its progress, ``GET /api/video/{id}/mp4`` the file
@@ -216,6 +218,7 @@ class RenderRequest(_Strict):
     seq: int = Field(default=0, ge=0, le=2**53)
     format: Literal["jpeg", "png"] = "jpeg"
     drop_stale: bool = True
+    crop: bool = False
 
     _mode = field_validator("mode", "compare")(_check_mode)
 
@@ -506,8 +509,13 @@ class StudioState:
             return self.latest.get(client, -1)
 
     # -------------------------------------------------------------- rendering
-    def render(self, points, mode, compare, client, seq, fmt, drop_stale):
-        """Run in a worker thread.  Returns (body, meta) or None when a newer request waits."""
+    def render(self, points, mode, compare, client, seq, fmt, drop_stale, crop=False):
+        """Run in a worker thread.  Returns (body, meta) or None when a newer request waits.
+
+        With ``crop``, the image is only the face box (``meta["box"]``): outside it every
+        frame is the neutral frame (``GET /api/background``), so the page keeps that once
+        and the drag loop encodes, sends and decodes 44 % fewer pixels on man-mouth.
+        """
         with self.lock:
             if drop_stale and self.newest(client) > seq:
                 self.counts["stale"] += 1
@@ -519,7 +527,10 @@ class StudioState:
                 images.append(synthesize_checked(self.synth, points, compare)[0])
             dt = time.perf_counter() - t0
             self.counts["rendered"] += 1
-        image = np.concatenate(images, axis=1) if len(images) > 1 else frame
+        x0, y0, bw, bh = (int(v) for v in self.model.box)
+        if crop:
+            images = [f[y0 : y0 + bh, x0 : x0 + bw] for f in images]
+        image = np.concatenate(images, axis=1) if len(images) > 1 else images[0]
         body = _encode(image, fmt, self.limits.jpeg_quality)
         weights = np.asarray(sel.weights)
         top = np.argsort(-weights, axis=1)[:, :4]
@@ -538,6 +549,8 @@ class StudioState:
             "region_modes": list(getattr(sel, "modes", [])),
             "pose_shift": round(pose_shift(self.model, points), 2),
         }
+        if crop:
+            meta["box"] = [x0, y0, bw, bh]
         return body, meta
 
     def region_map(self, points: np.ndarray) -> np.ndarray:
@@ -754,6 +767,15 @@ def create_app(
             },
         }
 
+    background: list[bytes] = []
+
+    @app.get("/api/background")
+    async def background_png():
+        if not background:  # encoded on first use, then kept (the neutral frame never changes)
+            frame = np.ascontiguousarray(state.model.neutral_frame)
+            background.append(await anyio.to_thread.run_sync(_encode, frame, "png", 0))
+        return Response(background[0], media_type="image/png")
+
     @app.get("/api/thumb/{index}")
     async def thumb(index: int):
         if not 0 <= index < len(state.thumbs):
@@ -777,6 +799,7 @@ def create_app(
                 req.seq,
                 req.format,
                 req.drop_stale,
+                req.crop,
             )
         except (InputError, ValueError) as exc:
             return error(422, str(exc))

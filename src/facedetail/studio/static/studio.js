@@ -111,7 +111,7 @@ async function send() {
     settleIdle();
     return;
   }
-  const body = { points, mode: S.mode, compare, client: S.client, seq: ++S.seq };
+  const body = { points, mode: S.mode, compare, client: S.client, seq: ++S.seq, crop: true };
   const req = { seq: body.seq, moveT: S.firstMoveT ?? performance.now(), sendT: performance.now(), key };
   S.firstMoveT = null;
   S.dirty = false;
@@ -186,20 +186,31 @@ S.idle = () =>
   });
 
 // --------------------------------------------------------------- drawing
+// The server sends only the face box (meta.box); outside it every image is the neutral frame,
+// fetched once.  Two frame-size canvases, made once, hold the current and the compare image.
+const frames = { a: null, b: null };
+function frameCanvas(key) {
+  if (!frames[key]) {
+    const c = document.createElement("canvas");
+    c.width = S.info.frame.width;
+    c.height = S.info.frame.height;
+    frames[key] = c;
+  }
+  return frames[key];
+}
 function draw(bitmap, meta) {
   const W = S.info.frame.width;
   const H = S.info.frame.height;
-  const a = document.createElement("canvas");
-  a.width = W;
-  a.height = H;
-  a.getContext("2d").drawImage(bitmap, 0, 0, W, H, 0, 0, W, H);
-  let b = null;
-  if (meta.compare && bitmap.width >= 2 * W) {
-    b = document.createElement("canvas");
-    b.width = W;
-    b.height = H;
-    b.getContext("2d").drawImage(bitmap, W, 0, W, H, 0, 0, W, H);
-  }
+  const [x0, y0, w, h] = meta.box || [0, 0, W, H];
+  const paint = (key, sx) => {
+    const c = frameCanvas(key);
+    const ctx = c.getContext("2d");
+    if (meta.box) ctx.drawImage(S.background, 0, 0);
+    ctx.drawImage(bitmap, sx, 0, w, h, x0, y0, w, h);
+    return c;
+  };
+  const a = paint("a", 0);
+  const b = meta.compare && bitmap.width >= 2 * w ? paint("b", w) : null;
   S.bitmaps = [a, b];
   S.lastMeta = meta;
   paintViews();
@@ -636,6 +647,7 @@ async function renderVideo() {
 async function init() {
   const res = await fetch("/api/model");
   S.info = await res.json();
+  S.background = await createImageBitmap(await (await fetch("/api/background")).blob());
   const W = S.info.frame.width, H = S.info.frame.height;
   S.scale = Math.min(1, 640 / Math.max(W, H));
   for (const id of ["face", "face-compare", "regions-layer"]) {
