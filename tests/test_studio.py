@@ -278,6 +278,25 @@ def test_the_studio_keeps_the_head_where_the_neutrals_is(model, synth, client):
     assert fixed_change < 0.3 * refit_change
 
 
+def test_the_neutral_pose_synthesizer_shares_the_arrays_and_checks_its_points(model, synth):
+    shared = NeutralPoseSynthesizer.sharing(synth)
+    assert shared.model is synth.model and shared.settings == synth.settings
+    assert NeutralPoseSynthesizer.sharing(shared) is shared
+    neutral = np.asarray(model.points[0], dtype=float)
+    assert np.allclose(shared.canvas_points(neutral), synth.canvas_points(neutral), atol=1e-9)
+    moved = neutral.copy()
+    moved[30] += (0, 5)  # the nose tip, a stable point: kept where it is put
+    x0, y0 = model.box[:2]
+    assert np.allclose(shared.canvas_points(moved)[30], moved[30] - (x0, y0))
+    assert not np.allclose(synth.canvas_points(moved)[30], moved[30] - (x0, y0), atol=0.5)
+    with pytest.raises(InputError, match="target has 3 control points, the model 68"):
+        shared.canvas_points(neutral[:3])
+    bad = neutral.copy()
+    bad[7, 1] = np.nan
+    with pytest.raises(InputError, match="target control point 7 is not a number"):
+        shared.canvas_points(bad)
+
+
 def test_the_region_overlay_lines_up_with_the_face_shown(model, synth, server, client):
     """The overlay's region at every pixel is the region the synthesized face shows there:
     a label image in the reference geometry, rendered by the synthesizer onto the same points
