@@ -5,6 +5,6 @@ builds the ASGI app (FastAPI) for tests and embedding.  The page is plain HTML, 
 JavaScript shipped in ``static/`` (nothing is fetched from the internet).
 """
 
-from .app import DRAG_GROUPS, StudioLimits, create_app, serve
+from .app import DRAG_GROUPS, NeutralPoseSynthesizer, StudioLimits, create_app, serve
 
-__all__ = ["DRAG_GROUPS", "StudioLimits", "create_app", "serve"]
+__all__ = ["DRAG_GROUPS", "NeutralPoseSynthesizer", "StudioLimits", "create_app", "serve"]
