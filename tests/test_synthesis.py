@@ -159,7 +159,9 @@ def _fast_equals_reference(synth, n_prototypes, n_regions, mode, seed=3):
     reference = synth.pyramid.collapse(synthesize_bands_reference(synth, sel))
     np.testing.assert_allclose(synth.canvas(sel)[..., 0], reference, atol=5e-5)
     # ... with and without the pre-collapsed enhance regions, and under cross-fades.
-    np.testing.assert_allclose(synth.canvas(sel, precollapse=False)[..., 0], reference, atol=5e-5)
+    exact = synth.canvas(sel, precollapse=False)
+    np.testing.assert_allclose(exact[..., 0], reference, atol=5e-5)
+    np.testing.assert_allclose(synth.canvas(sel)[..., 1:], exact[..., 1:], atol=5e-5)
     sel.second = (sel.first + 1) % n_prototypes
     sel.fade[:] = 0.25
     reference = synth.pyramid.collapse(synthesize_bands_reference(synth, sel))
@@ -278,6 +280,7 @@ def test_bad_target_points_and_the_clamp_warning(synth, syn):
         ({"warp_step": 17}, "--warp-step must be an integer from 1 to 16, got 17"),
         ({"warp_step": 2.0}, "--warp-step must be an integer from 1 to 16, got 2.0"),
         ({"interpolation": "cubic"}, "interpolation must be one of bicubic, lanczos, bilinear"),
+        ({"warp": "tps"}, "warp must be one of piecewise_affine, beier_neely, got 'tps'"),
         ({"stats_group": "region"}, "stats_group must be one of tile, level, band"),
         ({"feather": -1.0}, "feather must be a finite number >= 0"),
         ({"feather": float("inf")}, "feather must be a finite number >= 0"),
@@ -384,3 +387,38 @@ def test_the_serial_blend_kernel_is_the_parallel_one():
                 if weight[j, y, x] > 0 and not skip[r] and (j == 0 or weight[0, y, x] > 0):
                     ref[y, x] += weight[j, y, x] * (w[r] @ stack[:, y, x])
     np.testing.assert_allclose(out[1], ref, rtol=1e-5, atol=1e-6)
+
+
+# ------------------------------------------------------------------ the warp
+def _sample(src, points):
+    from scipy.ndimage import map_coordinates
+
+    coords = [points[:, 1], points[:, 0]]
+    return np.stack([map_coordinates(src[..., c], coords, order=1) for c in (0, 1)], 1)
+
+
+def test_the_default_warp_reaches_every_target_point(synth, syn):
+    model = syn.model
+    rng = np.random.default_rng(5)
+    target = model.reference + rng.normal(0.0, 1.5, model.reference.shape)
+    h, w = model.canvas_shape
+    inside = (
+        (target[:, 0] > 1) & (target[:, 0] < w - 2) & (target[:, 1] > 1) & (target[:, 1] < h - 2)
+    )
+    assert inside.sum() > 10
+    src = synth.warp_map(target)
+    np.testing.assert_allclose(_sample(src, target[inside]), model.reference[inside], atol=1e-3)
+    # The thesis's field warp is smooth between the lines, so it does not reach them.
+    field = synth.replace(warp="beier_neely", warp_step=1).warp_map(target)
+    assert np.abs(_sample(field, target[inside]) - model.reference[inside]).max() > 0.05
+
+
+def test_stage_times_name_where_a_frame_goes(synth, syn):
+    times: dict[str, float] = {}
+    synth.synthesize(syn.points[1], "auto", times=times)
+    assert {"weights", "selection", "low band", "collapse", "colour", "compose"} <= set(times)
+    assert {"warp map", "remap", "paste"} <= set(times)
+    assert all(v >= 0 for v in times.values())
+    times.clear()
+    synth.synthesize(syn.points[1], "blend", times=times)
+    assert "image blend" in times and "collapse" not in times

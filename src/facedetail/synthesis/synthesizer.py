@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
+import time
 import warnings
 from collections import OrderedDict
 from collections.abc import Callable
@@ -27,6 +28,7 @@ import numpy as np
 from scipy import ndimage
 
 from .._beier_neely import field_map
+from .._piecewise_affine import mesh, piecewise_affine_map
 from ..actor import ActorModel
 from ..alignment import _YCC_TO_RGB, apply_affine, border_lines, warp_lines, ycc_to_rgb
 from ..errors import ClampWarning, InputError
@@ -45,10 +47,12 @@ __all__ = [
     "StatsGroup",
     "SynthesisSettings",
     "Synthesizer",
+    "Warp",
 ]
 
 Interpolation = Literal["bicubic", "lanczos", "bilinear"]
 StatsGroup = Literal["tile", "level", "band"]
+Warp = Literal["piecewise_affine", "beier_neely"]
 _CV2_INTERPOLATION = {
     "bicubic": cv2.INTER_CUBIC,
     "lanczos": cv2.INTER_LANCZOS4,
@@ -107,10 +111,18 @@ class SynthesisSettings:
         least as many equations (two per point) as free weights, so a
         region's weights are determined by its points rather than left to
         the solver among many that fit equally well.
+    warp : {"piecewise_affine", "beier_neely"}
+        How the synthesized face (in the reference geometry) is warped onto
+        the target points.  ``piecewise_affine`` (default) maps every triangle
+        of a fixed mesh of the reference points affinely onto the target's: it
+        reaches every control point exactly and costs one pass over the
+        pixels.  ``beier_neely`` is the thesis's field warp (the one the model
+        was aligned with); it is smoother between points but misses them
+        (see the README's measurements) and costs ~10x more.
     warp_step : int
-        The target warp's field is evaluated every ``warp_step`` pixels and
-        interpolated (1 = exact; the default 3 keeps it within about 0.6 px on
-        the face and costs a seventh of the exact field).  At most
+        ``beier_neely`` only: its field is evaluated every ``warp_step`` pixels
+        and interpolated (1 = exact; the default 3 keeps it within about 0.6 px
+        on the face and costs a seventh of the exact field).  At most
         :data:`MAX_WARP_STEP`: coarser, the interpolated field spans whole
         features and no longer follows the target points.
     interpolation : {"bicubic", "lanczos", "bilinear"}
@@ -138,6 +150,7 @@ class SynthesisSettings:
     feather: float = 1.5
     auto_threshold: float = 0.6
     min_points: int | None = None
+    warp: Warp = "piecewise_affine"
     warp_step: int = 3
     interpolation: Interpolation = "bicubic"
     stats_group: StatsGroup = "tile"
@@ -165,7 +178,11 @@ class SynthesisSettings:
             _integer(s) and 1 <= s <= MAX_WARP_STEP,
             f"--warp-step must be an integer from 1 to {MAX_WARP_STEP}, got {s!r}",
         )
-        for name, options in (("interpolation", Interpolation), ("stats_group", StatsGroup)):
+        for name, options in (
+            ("warp", Warp),
+            ("interpolation", Interpolation),
+            ("stats_group", StatsGroup),
+        ):
             value = getattr(self, name)
             _check(
                 value in get_args(options),
@@ -275,6 +292,20 @@ def check_span(miss: np.ndarray, target: np.ndarray) -> SpanCheck:
     return SpanCheck(miss, scale, miss > SPAN_TOLERANCE * scale[..., None])
 
 
+class _Clock:
+    """Adds the seconds since the last tick to ``times[name]`` (nothing if ``times`` is None)."""
+
+    def __init__(self, times: dict[str, float] | None) -> None:
+        self.times = times
+        self.last = time.perf_counter() if times is not None else 0.0
+
+    def tick(self, name: str) -> None:
+        if self.times is not None:
+            now = time.perf_counter()
+            self.times[name] = self.times.get(name, 0.0) + now - self.last
+            self.last = now
+
+
 class _EnhanceCache:
     """Least-recently-used images of (region, prototype), shared by threads under a lock."""
 
@@ -338,10 +369,12 @@ class _ModelArrays:
         self.sigma = np.ascontiguousarray(  # (tiles, prototypes, bands): one tile contiguous
             model.sigma.reshape(n, self.n_high, -1).transpose(2, 0, 1), dtype=np.float64
         )
+        self.luma = np.ascontiguousarray(model.images[..., 0], dtype=np.float32)
         self._alphas(model)
         self.neutral_rgb = np.ascontiguousarray(np.clip(ycc_to_rgb(model.images[0]), 0, 1))
         self.border = border_lines(canvas)
         self.reference_lines = warp_lines(model.segments, model.reference, self.border)
+        self.mesh = mesh(model.reference, canvas)
 
     def _alphas(self, model: ActorModel) -> None:
         canvas = model.canvas_shape
@@ -370,6 +403,12 @@ class _MaskArrays:
         self.support = [
             np.flatnonzero(ndimage.binary_dilation(t > 0).ravel()) for t in self.tile_masks
         ]
+
+
+def _whole_face_blend(selection: Selection) -> bool:
+    """Every region blends every band with one and the same weight vector."""
+    w = selection.weights
+    return all(m == "blend" for m in selection.modes) and bool((w == w[:1]).all())
 
 
 def _region_points(model: ActorModel, min_points: int) -> list[np.ndarray]:
@@ -501,6 +540,7 @@ class Synthesizer:
     settings = property(lambda self: self._settings, doc="The :class:`SynthesisSettings`.")
     feather = _setting("feather")
     auto_threshold = _setting("auto_threshold")
+    warp = _setting("warp")
     warp_step = _setting("warp_step")
     interpolation = _setting("interpolation")
     stats_group = _setting("stats_group")
@@ -716,21 +756,37 @@ class Synthesizer:
         _kernels._blend_kernel_serial(stack, grid.index, grid.weight, weights, skip, out)
         return out
 
-    def canvas(self, selection: Selection, precollapse: bool = True) -> np.ndarray:
+    def canvas(
+        self,
+        selection: Selection,
+        precollapse: bool = True,
+        times: dict[str, float] | None = None,
+    ) -> np.ndarray:
         """The synthesized face (Y, Cr, Cb) in the reference geometry: the fast path.
 
         Parameters
         ----------
         selection : Selection
         precollapse : bool
-            Use (and fill) the cache of pre-collapsed ``enhance`` regions.
+            Use the shortcuts that linearity allows: the whole-face blend as a
+            blend of the prototypes' images (the masks sum to one and the
+            pyramid is linear, so it equals blending their bands), and the
+            cache of pre-collapsed ``enhance`` regions.  False computes every
+            band and collapses them (the definition; the tests compare).
+        times : dict, optional
+            If given, the seconds of every stage are added to it.
 
         Returns
         -------
         ndarray, shape (H, W, 3), float32
         """
-        pyr = self._arrays.pyramid
+        clock = _Clock(times)
         w = selection.weights.astype(np.float64)
+        if precollapse and _whole_face_blend(selection):
+            out = self._image_blend(w[0])
+            clock.tick("image blend")
+            return out
+        pyr = self._arrays.pyramid
         enhance = np.array([m == "enhance" for m in selection.modes])
         first = selection.first
         uniform = (first == first[:1, :, :1, :1]).all(axis=(0, 2, 3))
@@ -739,15 +795,33 @@ class Synthesizer:
         bands: list[np.ndarray | None] = [None] * pyr.n_bands
         lowest = pyr.band_shapes[-1]
         bands[-1] = self._blend(self._arrays.stacks[-1], self._masks.grids[lowest], w)
+        clock.tick("low band")
         if not skip.all():
             self._high_bands(selection, skip, bands)
+            clock.tick("high bands")
         if "matched" in selection.modes:
             bands = self.match_sigma(bands, selection)
+            clock.tick("matched gain")
         y = pyr.collapse(bands)
+        clock.tick("collapse")
         for r in np.flatnonzero(skip):
             y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
+        clock.tick("enhanced regions")
         chroma = self._chroma(w)
-        return np.dstack([y, chroma[0], chroma[1]]).astype(np.float32)
+        out = np.dstack([y, chroma[0], chroma[1]]).astype(np.float32)
+        clock.tick("colour")
+        return out
+
+    def _image_blend(self, weights: np.ndarray) -> np.ndarray:
+        """One weight vector's blend of the prototypes' Y (full) and Cr, Cb (half resolution)."""
+        a = self._arrays
+        used = np.flatnonzero(weights)
+        c = weights[used].astype(np.float32)
+        y = np.tensordot(c, a.luma[used], axes=1)
+        h, w = self._model.canvas_shape
+        halves = [np.tensordot(c, a.chroma[k][used], axes=1) for k in range(2)]
+        chroma = [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
+        return np.dstack([y, *chroma]).astype(np.float32)
 
     def match_sigma(self, bands: list, selection: Selection) -> list:
         """``matched``: scale blended high bands so every tile reaches eq 10's Σ.
@@ -780,7 +854,38 @@ class Synthesizer:
         halves = [self._blend(chroma[c], grid, weights) for c in range(2)]
         return [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
 
-    def render(self, canvas: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def warp_map(self, target: np.ndarray) -> np.ndarray:
+        """Where every canvas pixel of the target geometry comes from in the reference's.
+
+        Parameters
+        ----------
+        target : ndarray, shape (n_extended, 2)
+            Target points, canvas coordinates.
+
+        Returns
+        -------
+        ndarray, shape (H, W, 2), float32
+            ``map[y, x] = (x, y)`` in the reference geometry (``settings.warp``),
+            for :func:`cv2.remap`.
+
+        Example
+        -------
+        >>> src = synth.warp_map(synth.canvas_points(points))  # doctest: +SKIP
+        """
+        m, arrays = self._model, self._arrays
+        if self._settings.warp == "piecewise_affine":
+            return piecewise_affine_map(arrays.mesh, target, m.reference)
+        return field_map(
+            warp_lines(m.segments, target, arrays.border),
+            arrays.reference_lines,
+            m.canvas_shape,
+            *m.config.warp,
+            step=self.warp_step,
+        )
+
+    def render(
+        self, canvas: np.ndarray, target: np.ndarray, times: dict[str, float] | None = None
+    ) -> np.ndarray:
         """Warp a synthesized canvas onto the target geometry and paste it into the frame.
 
         Parameters
@@ -789,6 +894,9 @@ class Synthesizer:
             Y, Cr, Cb in the reference geometry (:meth:`canvas`).
         target : ndarray, shape (n_extended, 2)
             Target points, canvas coordinates.
+        times : dict, optional
+            If given, the seconds of every stage are added to it (``compose``,
+            ``warp map``, ``remap``, ``paste``).
 
         Returns
         -------
@@ -796,6 +904,7 @@ class Synthesizer:
             The neutral frame with the synthesized face, RGB.
         """
         m, arrays = self._model, self._arrays
+        clock = _Clock(times)
         rgb = np.empty(canvas.shape, np.float32)
         _kernels._compose_kernel(
             np.ascontiguousarray(canvas, dtype=np.float32),
@@ -804,13 +913,9 @@ class Synthesizer:
             arrays.neutral_rgb,
             rgb,
         )
-        src = field_map(
-            warp_lines(m.segments, target, arrays.border),
-            arrays.reference_lines,
-            m.canvas_shape,
-            *m.config.warp,
-            step=self.warp_step,
-        )
+        clock.tick("compose")
+        src = self.warp_map(target)
+        clock.tick("warp map")
         warped = cv2.remap(
             rgb,
             src[..., 0],
@@ -818,12 +923,16 @@ class Synthesizer:
             _CV2_INTERPOLATION[self.interpolation],
             borderMode=cv2.BORDER_REPLICATE,
         )
+        clock.tick("remap")
         frame = m.neutral_frame.copy()
         x0, y0, bw, bh = m.box
         _kernels._paste_kernel(warped, arrays.paste_alpha, frame[y0 : y0 + bh, x0 : x0 + bw])
+        clock.tick("paste")
         return frame
 
-    def synthesize(self, points: np.ndarray, mode: Mode = "auto") -> tuple[np.ndarray, Selection]:
+    def synthesize(
+        self, points: np.ndarray, mode: Mode = "auto", times: dict[str, float] | None = None
+    ) -> tuple[np.ndarray, Selection]:
         """Synthesize the face for frame control points.
 
         Warns :class:`~facedetail.errors.ClampWarning`, naming the regions,
@@ -835,6 +944,10 @@ class Synthesizer:
             Target control points, frame coordinates (any head pose).
         mode : str
             One of :data:`~facedetail.synthesis.MODES`.
+        times : dict, optional
+            If given, the seconds of every stage are added to it (``weights``,
+            ``selection``, the canvas's and the render's stages): where a frame's
+            time goes.
 
         Returns
         -------
@@ -847,11 +960,15 @@ class Synthesizer:
         >>> frame, selection = synth.synthesize(points, "auto")  # doctest: +SKIP
         """
         whole_face = self.whole_face(mode)  # an unknown mode fails here, before any work
+        clock = _Clock(times)
         target = self.canvas_points(points)
         weights, residual = self.weights(target, whole_face=whole_face)
+        clock.tick("weights")
         span = check_span(residual, target)
         if span.clamped.any():
             warnings.warn(span.message(), ClampWarning, stacklevel=2)
         sel = self.select(self.mode_weights(weights, mode), mode)
         sel.residual = residual
-        return self.render(self.canvas(sel), target), sel
+        clock.tick("selection")
+        canvas = self.canvas(sel, times=times)
+        return self.render(canvas, target, times), sel

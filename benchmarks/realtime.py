@@ -1,0 +1,269 @@
+"""Issue 10's goal table: synthesis ms per mode, scaling, edits, animate fps, memory.
+
+Usage::
+
+    python benchmarks/realtime.py [--clip man-mouth] [--frames 60] [--work DIR] [--skip-cli]
+
+Builds (once, into ``--work``) a 480² model of the clip with 22 and with 44
+prototypes and a 1024² one from the clip up-scaled, then measures on this
+machine, one after the other in one process:
+
+- every mode through the public API (:meth:`Synthesizer.synthesize`, weights
+  included), median ms over ``--frames`` consecutive tracked frames after one
+  warm-up frame, with the per-stage breakdown the synthesizer reports
+  (``synthesize(..., times=dict)`` where it exists: for older versions only
+  the coarse table, weights / selection / canvas / render);
+- the same at 1024², with 44 prototypes, and with the exact warp
+  (``warp_step=1``), each as a ratio to the 480² default of the same mode;
+- one interactive edit: new target points to the JPEG bytes the studio sends;
+- ``Synthesizer`` construction (22 prototypes, 480², numba already compiled);
+- in subprocesses: resident memory of a process that loads the model and
+  synthesizes every mode (peak and current), and ``facedetail animate``
+  end to end from a track and from the video (H.264 encoding included;
+  tracking included for the video).
+
+Prints one JSON object: ``goals`` (each goal, its measured value and whether
+it is met) and the raw tables.  On a shared machine read ratios within one
+run, not milliseconds across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+MODES = ("enhance", "stats", "auto", "matched", "regional_blend", "blend")
+FAST = ("enhance", "stats", "auto")
+
+
+def _build(frames, points, count, size=None):
+    from facedetail.actor import build_actor_model
+    from facedetail.landmarks import scheme_for
+    from facedetail.prototypes import select_prototypes
+
+    scheme = scheme_for(68)
+    if size is not None:
+        scale = size / frames.shape[1]
+        frames = np.stack(
+            [cv2.resize(f, (size, size), interpolation=cv2.INTER_CUBIC) for f in frames]
+        )
+        points = points * scale
+    idx = select_prototypes(points, scheme.stable, count)
+    return build_actor_model([frames[i] for i in idx], points[idx], scheme), points
+
+
+def _model(work: Path, name: str, make):
+    from facedetail.model_file import load_model, save_model
+
+    path = work / f"{name}.fdm"
+    if not path.exists():
+        save_model(make(), path)
+    return load_model(path), path
+
+
+def _time_mode(synth, points, idx, mode):
+    """Median ms of :meth:`Synthesizer.synthesize` and of each stage it reports."""
+    import inspect
+    import warnings
+
+    staged = "times" in inspect.signature(synth.synthesize).parameters
+    totals, stages = [], {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k, i in enumerate([idx[0], *idx]):
+            times: dict[str, float] = {}
+            t0 = time.perf_counter()
+            synth.synthesize(points[i], mode, **({"times": times} if staged else {}))
+            dt = time.perf_counter() - t0
+            if k == 0:
+                continue
+            totals.append(dt * 1e3)
+            for name, v in times.items():
+                stages.setdefault(name, []).append(v * 1e3)
+    row = {"total": round(float(np.median(totals)), 2)}
+    row["q25_q75"] = [round(float(np.percentile(totals, q)), 2) for q in (25, 75)]
+    row.update({k: round(float(np.median(v)), 2) for k, v in stages.items()})
+    return row
+
+
+def _coarse_stages(synth, points, idx, mode):
+    """Weights / selection / canvas / render medians through the public methods."""
+    out = {"weights": [], "selection": [], "canvas": [], "render": []}
+    for k, i in enumerate([idx[0], *idx]):
+        t0 = time.perf_counter()
+        target = synth.canvas_points(points[i])
+        w, _ = synth.weights(target, whole_face=synth.whole_face(mode))
+        t1 = time.perf_counter()
+        sel = synth.select(synth.mode_weights(w, mode), mode)
+        t2 = time.perf_counter()
+        canvas = synth.canvas(sel)
+        t3 = time.perf_counter()
+        synth.render(canvas, target)
+        t4 = time.perf_counter()
+        if k:
+            for name, dt in zip(out, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+                out[name].append(dt * 1e3)
+    return {k: round(float(np.median(v)), 2) for k, v in out.items()}
+
+
+def _edit_ms(synth, points, idx):
+    """New target points to JPEG bytes (the studio's quality 90), median ms."""
+    import warnings
+
+    times = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k, i in enumerate([idx[0], *idx]):
+            t0 = time.perf_counter()
+            frame, _ = synth.synthesize(points[i], "auto")
+            cv2.imencode(".jpg", frame[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
+            if k:
+                times.append((time.perf_counter() - t0) * 1e3)
+    return round(float(np.median(times)), 2)
+
+
+_MEMORY = """
+import resource, sys, warnings
+import numpy as np
+from facedetail.model_file import load_model
+from facedetail.synthesis import Synthesizer
+model = load_model(sys.argv[1])
+points = np.load(sys.argv[2])
+synth = Synthesizer(model)
+warnings.simplefilter("ignore")
+for mode in {modes!r}:
+    for p in points:
+        synth.synthesize(p, mode)
+rss = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS")][0]
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, rss / 1024)
+"""
+
+
+def _memory(model_path: Path, points: np.ndarray, work: Path) -> dict:
+    np.save(work / "memory_points.npy", points)
+    out = subprocess.run(
+        [sys.executable, "-c", _MEMORY.format(modes=MODES), str(model_path),
+         str(work / "memory_points.npy")],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    peak, now = map(float, out.stdout.split())
+    return {"peak_mb": round(peak, 1), "resident_after_mb": round(now, 1)}
+
+
+def _animate(model_path: Path, drive: Path, work: Path, n_frames: int) -> float:
+    out = work / "animate.mp4"
+    cmd = [sys.executable, "-m", "facedetail.cli", "animate", str(model_path), "--drive",
+           str(drive), "-o", str(out), "-q", "--end", str(n_frames)]  # fmt: skip
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return round(n_frames / (time.perf_counter() - t0), 1)
+
+
+def _goal(measured: float, goal: float, lower: bool = True) -> dict:
+    met = measured <= goal if lower else measured >= goal
+    return {"measured": measured, "goal": goal, "met": bool(met)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--clip", default="man-mouth")
+    p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--animate-frames", type=int, default=600)
+    p.add_argument("--work", default=None, help="folder for the models (kept; reused)")
+    p.add_argument("--skip-cli", action="store_true", help="no subprocess rows")
+    p.add_argument(
+        "--data", default=os.environ.get("FACEDETAIL_DATA", str(REPO.parent / "shared" / "data"))
+    )
+    args = p.parse_args()
+    import facedetail
+    from facedetail.io import Track, open_source, write_points
+    from facedetail.synthesis import Synthesizer
+    from facedetail.tracking import DEFAULT_SMOOTH, track_frames
+
+    work = Path(args.work or tempfile.mkdtemp(prefix="realtime-"))
+    work.mkdir(parents=True, exist_ok=True)
+    clip = Path(args.data) / "clips" / f"{args.clip}.mp4"
+    frames = np.stack(list(open_source(clip).iter_frames()))
+    track = work / "track.npy"
+    if not track.exists():
+        points, found = track_frames(frames, smooth=DEFAULT_SMOOTH)
+        if not found.all():
+            sys.exit("benchmark needs a face in every frame")
+        np.save(track, points)
+    points = np.load(track)
+    start = len(frames) // 3
+    idx = list(range(start, min(start + args.frames, len(frames))))
+
+    model, model_path = _model(work, "m22", lambda: _build(frames, points, 22)[0])
+    Synthesizer(model)  # numba compiles (or loads its cache) once
+    t0 = time.perf_counter()
+    synth = Synthesizer(model)
+    construction = time.perf_counter() - t0
+    res: dict = {
+        "benchmark": "realtime",
+        "version": facedetail.__version__,
+        "clip": args.clip,
+        "cpus": os.cpu_count(),
+        "frames_timed": len(idx),
+        "unit": "ms (median)",
+        "canvas": list(model.canvas_shape),
+        "construction_s": round(construction, 3),
+    }
+    res["480"] = {m: _time_mode(synth, points, idx, m) for m in MODES}
+    res["480_coarse"] = {m: _coarse_stages(synth, points, idx, m) for m in MODES}
+    exact = synth.replace(warp_step=1)
+    res["480_exact_warp"] = {m: _time_mode(exact, points, idx, m) for m in ("enhance", "blend")}
+    m44, _ = _model(work, "m44", lambda: _build(frames, points, 44)[0])
+    s44 = Synthesizer(m44)
+    res["480_44_prototypes"] = {m: _time_mode(s44, points, idx, m) for m in MODES}
+    del s44, m44
+    big, _ = _model(work, "m1024", lambda: _build(frames, points, 22, size=1024)[0])
+    big_points = points * (1024 / frames.shape[1])
+    sbig = Synthesizer(big)
+    res["1024"] = {m: _time_mode(sbig, big_points, idx[:15], m) for m in MODES}
+    del sbig, big
+    res["edit_to_jpeg_ms"] = _edit_ms(synth, points, idx)
+    if not args.skip_cli:
+        res["memory"] = _memory(model_path, points[idx], work)
+        npz = work / "track.npz"
+        if not npz.exists():
+            fps = float(getattr(open_source(clip), "fps", 30.0))
+            found = np.ones(len(points), bool)
+            write_points(npz, Track(points, found, fps, frames.shape[1:3], str(clip)))
+        n = min(args.animate_frames, len(frames))
+        res["animate_fps_from_track"] = _animate(model_path, npz, work, n)
+        res["animate_fps_from_video"] = _animate(model_path, clip, work, n)
+
+    t480 = {m: res["480"][m]["total"] for m in MODES}
+    goals = {f"{m} 480 ms": _goal(t480[m], 5.0 if m in FAST else 8.0) for m in MODES}
+    for m in MODES:
+        goals[f"{m} 1024/480"] = _goal(round(res["1024"][m]["total"] / t480[m], 2), 4.0)
+        goals[f"{m} 44/22 prototypes"] = _goal(
+            round(res["480_44_prototypes"][m]["total"] / t480[m], 2), 1.3
+        )
+    for m in ("enhance", "blend"):
+        goals[f"{m} exact warp / default"] = _goal(
+            round(res["480_exact_warp"][m]["total"] / t480[m], 2), 2.0
+        )
+    goals["edit to JPEG ms"] = _goal(res["edit_to_jpeg_ms"], 15.0)
+    goals["construction s"] = _goal(res["construction_s"], 1.0)
+    if not args.skip_cli:
+        goals["animate from track fps"] = _goal(res["animate_fps_from_track"], 60, lower=False)
+        goals["animate from video fps"] = _goal(res["animate_fps_from_video"], 30, lower=False)
+        goals["memory MB (peak)"] = _goal(res["memory"]["peak_mb"], 1024)
+    res["goals"] = goals
+    print(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
