@@ -644,6 +644,7 @@ def run_evaluation(
         "settings": {
             "points": points_note,
             "auto_threshold": s.auto_threshold,
+            "warp": s.warp,
             "warp_step": s.warp_step,
             "min_points": synth.min_points,
             "lambda": animation.lam,

@@ -49,7 +49,9 @@ def _smooth_rows():
 
 
 def _synthesis_rows():
-    from .synthesis import MODES, SynthesisSettings
+    from typing import get_args
+
+    from .synthesis import MODES, SynthesisSettings, Warp
 
     d = _defaults(SynthesisSettings)
     return [
@@ -66,8 +68,14 @@ def _synthesis_rows():
             {"type": int, "metavar": "N"},
         ),
         (
+            "--warp",
+            "how the face is warped onto the target points: piecewise_affine (exact at "
+            "the points) or beier_neely (the thesis's field warp)",
+            {"choices": get_args(Warp), "default": d["warp"]},
+        ),
+        (
             "--warp-step",
-            "evaluate the target warp every N pixels, 1 to 16 (1 = exact)",
+            "beier_neely: evaluate the field every N pixels, 1 to 16 (1 = exact)",
             {"type": int, "default": d["warp_step"]},
         ),
     ]
@@ -365,7 +373,10 @@ def synthesis_settings(args: argparse.Namespace):
     from .synthesis import SynthesisSettings
 
     settings = SynthesisSettings(
-        auto_threshold=args.auto_threshold, min_points=args.min_points, warp_step=args.warp_step
+        auto_threshold=args.auto_threshold,
+        min_points=args.min_points,
+        warp=args.warp,
+        warp_step=args.warp_step,
     )
     return settings.validate()
 

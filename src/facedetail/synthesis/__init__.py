@@ -55,7 +55,7 @@ from __future__ import annotations
 
 from ..errors import ClampWarning
 from .modes import MODES, Mode
-from .synthesizer import Selection, SpanCheck, SynthesisSettings, Synthesizer, check_span
+from .synthesizer import Selection, SpanCheck, SynthesisSettings, Synthesizer, Warp, check_span
 from .weights import simplex_least_squares
 
 __all__ = [
@@ -66,6 +66,7 @@ __all__ = [
     "SpanCheck",
     "SynthesisSettings",
     "Synthesizer",
+    "Warp",
     "check_span",
     "simplex_least_squares",
 ]
