@@ -79,6 +79,18 @@ _blend_kernel_serial = numba.njit(cache=True)(_blend_kernel.py_func)
 """The same blend on one thread (for the small low band and colour)."""
 
 
+@numba.njit(cache=True)
+def _weighted_sum_kernel(stack, used, coef, out):  # pragma: no cover - compiled
+    """out = Σ_k coef[k] * stack[used[k]] over the images of a stack (n, h, w), one pass."""
+    h, w = out.shape
+    for y in range(h):
+        for x in range(w):
+            acc = 0.0
+            for k in range(used.shape[0]):
+                acc += coef[k] * stack[used[k], y, x]
+            out[y, x] = acc
+
+
 @numba.njit(parallel=True, cache=True)
 def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma: no cover
     """Eq 10-11 for every (region, tile) entry; one choice per group of bands."""

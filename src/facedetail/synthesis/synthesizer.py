@@ -815,13 +815,18 @@ class Synthesizer:
     def _image_blend(self, weights: np.ndarray) -> np.ndarray:
         """One weight vector's blend of the prototypes' Y (full) and Cr, Cb (half resolution)."""
         a = self._arrays
-        used = np.flatnonzero(weights)
+        used = np.flatnonzero(weights).astype(np.int64)
         c = weights[used].astype(np.float32)
-        y = np.tensordot(c, a.luma[used], axes=1)
         h, w = self._model.canvas_shape
-        halves = [np.tensordot(c, a.chroma[k][used], axes=1) for k in range(2)]
-        chroma = [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
-        return np.dstack([y, *chroma]).astype(np.float32)
+        out = np.empty((h, w, 3), np.float32)
+        y = np.empty((h, w), np.float32)
+        _kernels._weighted_sum_kernel(a.luma, used, c, y)
+        out[..., 0] = y
+        half = np.empty(a.chroma.shape[2:], np.float32)
+        for k in range(2):
+            _kernels._weighted_sum_kernel(a.chroma[k], used, c, half)
+            out[..., k + 1] = cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR)
+        return out
 
     def match_sigma(self, bands: list, selection: Selection) -> list:
         """``matched``: scale blended high bands so every tile reaches eq 10's Σ.
