@@ -280,7 +280,8 @@ def test_bad_target_points_and_the_clamp_warning(synth, syn):
         ({"warp_step": 17}, "--warp-step must be an integer from 1 to 16, got 17"),
         ({"warp_step": 2.0}, "--warp-step must be an integer from 1 to 16, got 2.0"),
         ({"interpolation": "cubic"}, "interpolation must be one of bicubic, lanczos, bilinear"),
-        ({"warp": "tps"}, "warp must be one of piecewise_affine, beier_neely, got 'tps'"),
+        ({"warp": "tps"}, "warp must be one of piecewise_affine, beier_neely, got .tps."),
+        ({"colour": "rgb"}, "colour must be one of blend, select, got .rgb."),
         ({"stats_group": "region"}, "stats_group must be one of tile, level, band"),
         ({"feather": -1.0}, "feather must be a finite number >= 0"),
         ({"feather": float("inf")}, "feather must be a finite number >= 0"),
@@ -390,27 +391,28 @@ def test_the_serial_blend_kernel_is_the_parallel_one():
 
 
 # ------------------------------------------------------------------ the warp
-def _sample(src, points):
-    from scipy.ndimage import map_coordinates
-
-    coords = [points[:, 1], points[:, 0]]
-    return np.stack([map_coordinates(src[..., c], coords, order=1) for c in (0, 1)], 1)
-
-
 def test_the_default_warp_reaches_every_target_point(synth, syn):
     model = syn.model
-    rng = np.random.default_rng(5)
-    target = model.reference + rng.normal(0.0, 1.5, model.reference.shape)
+    # A prototype's own shape, on whole pixels: the map at a vertex's pixel is its affine
+    # value there, exactly.
+    target = np.round(model.canvas_points[3])
     h, w = model.canvas_shape
-    inside = (
-        (target[:, 0] > 1) & (target[:, 0] < w - 2) & (target[:, 1] > 1) & (target[:, 1] < h - 2)
-    )
-    assert inside.sum() > 10
+    inside = ((target >= 0) & (target <= [w - 1, h - 1])).all(axis=1)
+    # Closed lips put inner-lip triangles on one line: there the map is ambiguous (the
+    # reference's lip gap folds to nothing), so their vertices are left out.
+    tri = synth._arrays.mesh.triangles
+    v = synth._arrays.mesh.vertices(target)
+    a, b, c = v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]]
+    flat = ((b - a)[:, 0] * (c - a)[:, 1] - (c - a)[:, 0] * (b - a)[:, 1]) == 0
+    on_a_line = np.unique(tri[flat])
+    inside[on_a_line[on_a_line < len(target)]] = False
+    assert inside.sum() > 50
+    tx, ty = target[inside].astype(int).T
     src = synth.warp_map(target)
-    np.testing.assert_allclose(_sample(src, target[inside]), model.reference[inside], atol=1e-3)
+    np.testing.assert_allclose(src[ty, tx], model.reference[inside], atol=1e-3)
     # The thesis's field warp is smooth between the lines, so it does not reach them.
     field = synth.replace(warp="beier_neely", warp_step=1).warp_map(target)
-    assert np.abs(_sample(field, target[inside]) - model.reference[inside]).max() > 0.05
+    assert np.abs(field[ty, tx] - model.reference[inside]).max() > 0.05
 
 
 def test_stage_times_name_where_a_frame_goes(synth, syn):
@@ -422,3 +424,38 @@ def test_stage_times_name_where_a_frame_goes(synth, syn):
     times.clear()
     synth.synthesize(syn.points[1], "blend", times=times)
     assert "image blend" in times and "collapse" not in times
+
+
+# ----------------------------------------------------------------- the colour
+@pytest.mark.parametrize("mode", ["enhance", "stats", "auto", "matched", "regional_blend", "blend"])
+def test_selected_colour_is_its_definition(synth, syn, mode):
+    from facedetail.synthesis._reference import synthesize_colour_reference
+
+    chosen = synth.replace(colour="select")
+    rng = np.random.default_rng(11)
+    w = rng.dirichlet(np.ones(syn.model.n_prototypes) * 0.3, size=syn.model.n_regions)
+    if mode == "blend":
+        w[:] = w[0]
+    sel = chosen.select(w, mode)
+    reference = synthesize_colour_reference(chosen, sel)
+    np.testing.assert_allclose(
+        np.moveaxis(chosen.canvas(sel)[..., 1:], -1, 0), reference, atol=5e-5
+    )
+    sel.second = (sel.first + 1) % syn.model.n_prototypes
+    sel.fade[:] = 0.25
+    reference = synthesize_colour_reference(chosen, sel)
+    np.testing.assert_allclose(
+        np.moveaxis(chosen.canvas(sel)[..., 1:], -1, 0), reference, atol=5e-5
+    )
+
+
+def test_selected_colour_gives_a_prototype_back_whole(synth, syn):
+    # One prototype's weight 1 everywhere: its own chroma, at full resolution.
+    chosen = synth.replace(colour="select")
+    w = np.zeros((syn.model.n_regions, syn.model.n_prototypes))
+    w[:, 3] = 1.0
+    canvas = chosen.canvas(chosen.select(w, "enhance"))
+    np.testing.assert_allclose(canvas[..., 1:], syn.model.images[3, ..., 1:], atol=1e-4)
+    # Blended colour is blurred by its half resolution.
+    blurred = synth.canvas(synth.select(w, "enhance"))
+    assert np.abs(blurred[..., 1:] - syn.model.images[3, ..., 1:]).max() > 1e-3

@@ -41,6 +41,7 @@ from .weights import FrameWeights
 
 __all__ = [
     "SPAN_TOLERANCE",
+    "Colour",
     "Interpolation",
     "Selection",
     "SpanCheck",
@@ -53,6 +54,7 @@ __all__ = [
 Interpolation = Literal["bicubic", "lanczos", "bilinear"]
 StatsGroup = Literal["tile", "level", "band"]
 Warp = Literal["piecewise_affine", "beier_neely"]
+Colour = Literal["blend", "select"]
 _CV2_INTERPOLATION = {
     "bicubic": cv2.INTER_CUBIC,
     "lanczos": cv2.INTER_LANCZOS4,
@@ -135,6 +137,15 @@ class SynthesisSettings:
         not the bands of any one image; the overcomplete pyramid then cancels
         their disagreement on collapse, which loses detail much as blending
         does.
+    colour : {"blend", "select"}
+        How Cr and Cb are made.  ``blend``: blended per region at half
+        resolution, in every mode (as 4:2:0 video stores colour).  ``select``:
+        like the luminance, at full resolution: each prototype's chroma is
+        split by the pyramid's low-pass into the part its L3 band holds (blended
+        per region, as L3 is) and the rest, its colour detail, which is chosen
+        with the luminance's high-band choice (``enhance``'s prototype, ``stats``'
+        tile choices, blended where the luminance blends).  Lips keep the
+        saturation and the edges of the prototype whose detail the region shows.
     cache_mb : float
         Memory for pre-collapsed ``enhance`` regions (exact full-canvas images
         of one prototype's high bands under one region's masks), > 0.
@@ -154,6 +165,7 @@ class SynthesisSettings:
     warp_step: int = 3
     interpolation: Interpolation = "bicubic"
     stats_group: StatsGroup = "tile"
+    colour: Colour = "blend"
     cache_mb: float = 128.0
     max_gain: float = 4.0
 
@@ -182,6 +194,7 @@ class SynthesisSettings:
             ("warp", Warp),
             ("interpolation", Interpolation),
             ("stats_group", StatsGroup),
+            ("colour", Colour),
         ):
             value = getattr(self, name)
             _check(
@@ -370,11 +383,35 @@ class _ModelArrays:
             model.sigma.reshape(n, self.n_high, -1).transpose(2, 0, 1), dtype=np.float64
         )
         self.luma = np.ascontiguousarray(model.images[..., 0], dtype=np.float32)
+        self._lock = threading.Lock()
+        self._colour: tuple[np.ndarray, np.ndarray] | None = None
         self._alphas(model)
         self.neutral_rgb = np.ascontiguousarray(np.clip(ycc_to_rgb(model.images[0]), 0, 1))
         self.border = border_lines(canvas)
         self.reference_lines = warp_lines(model.segments, model.reference, self.border)
         self.mesh = mesh(model.reference, canvas)
+
+    def colour_split(self, model: ActorModel) -> tuple[np.ndarray, np.ndarray]:
+        """Per prototype, Cr and Cb split by the pyramid's low-pass (made on first use).
+
+        Returns ``low`` (2, n, h3, w3), the chroma's L3 band, and ``detail``
+        (2, n, H, W), the chroma minus the L3 band's collapse: what the high
+        bands hold.
+        """
+        with self._lock:
+            if self._colour is None:
+                pyr = self.pyramid
+                none: list[np.ndarray | None] = [None] * (pyr.n_bands - 1)
+                n = model.n_prototypes
+                low = np.empty((2, n, *pyr.band_shapes[-1]), np.float32)
+                detail = np.empty((2, n, *model.canvas_shape), np.float32)
+                for c in range(2):
+                    for i in range(n):
+                        image = model.images[i, ..., c + 1].astype(np.float64)
+                        low[c, i] = pyr.decompose(image)[-1]
+                        detail[c, i] = image - pyr.collapse([*none, low[c, i].astype(np.float64)])
+                self._colour = (low, detail)
+            return self._colour
 
     def _alphas(self, model: ActorModel) -> None:
         canvas = model.canvas_shape
@@ -526,7 +563,7 @@ class Synthesizer:
         settings = dataclasses.replace(self._settings, **changes).validate()
         same_masks = settings.feather == self._settings.feather
         same_cache = same_masks and settings.cache_mb == self._settings.cache_mb
-        new = object.__new__(Synthesizer)
+        new = object.__new__(type(self))
         new._assemble(
             self._model,
             settings,
@@ -541,6 +578,7 @@ class Synthesizer:
     feather = _setting("feather")
     auto_threshold = _setting("auto_threshold")
     warp = _setting("warp")
+    colour = _setting("colour")
     warp_step = _setting("warp_step")
     interpolation = _setting("interpolation")
     stats_group = _setting("stats_group")
@@ -782,7 +820,7 @@ class Synthesizer:
         """
         clock = _Clock(times)
         w = selection.weights.astype(np.float64)
-        if precollapse and _whole_face_blend(selection):
+        if precollapse and _whole_face_blend(selection) and self._settings.colour == "blend":
             out = self._image_blend(w[0])
             clock.tick("image blend")
             return out
@@ -807,7 +845,9 @@ class Synthesizer:
         for r in np.flatnonzero(skip):
             y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
         clock.tick("enhanced regions")
-        chroma = self._chroma(w)
+        chroma = (
+            self._chroma(w) if self._settings.colour == "blend" else self._chosen_colour(selection)
+        )
         out = np.dstack([y, chroma[0], chroma[1]]).astype(np.float32)
         clock.tick("colour")
         return out
@@ -858,6 +898,38 @@ class Synthesizer:
         grid = self._masks.grids[chroma.shape[2:]]
         halves = [self._blend(chroma[c], grid, weights) for c in range(2)]
         return [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
+
+    def _chosen_colour(self, selection: Selection) -> list[np.ndarray]:
+        """``colour="select"``: blended chroma low-pass plus the chosen colour detail."""
+        pyr = self._arrays.pyramid
+        low, detail = self._arrays.colour_split(self._model)
+        w = selection.weights.astype(np.float64)
+        grid_low = self._masks.grids[pyr.band_shapes[-1]]
+        grid = self._masks.grids[self._model.canvas_shape]
+        blend = np.array([m in ("blend", "matched") for m in selection.modes])
+        chosen = np.empty(detail.shape[:1] + detail.shape[2:], np.float32)
+        _kernels._gather_bands_kernel(
+            detail,
+            np.zeros(2, np.int64),  # the choice of the high bands' first group
+            grid.index,
+            grid.weight,
+            grid.tile_row,
+            grid.tile_col,
+            selection.first,
+            selection.second,
+            selection.fade,
+            blend,
+            chosen,
+        )
+        out = []
+        none: list[np.ndarray | None] = [None] * (pyr.n_bands - 1)
+        for c in range(2):
+            if blend.any():
+                extra = np.empty(chosen.shape[1:], np.float32)
+                _kernels._blend_kernel(detail[c], grid.index, grid.weight, w, ~blend, extra)
+                chosen[c] += extra
+            out.append(pyr.collapse([*none, self._blend(low[c], grid_low, w)]) + chosen[c])
+        return out
 
     def warp_map(self, target: np.ndarray) -> np.ndarray:
         """Where every canvas pixel of the target geometry comes from in the reference's.
