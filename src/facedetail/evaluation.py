@@ -645,6 +645,7 @@ def run_evaluation(
             "points": points_note,
             "auto_threshold": s.auto_threshold,
             "warp": s.warp,
+            "colour": s.colour,
             "warp_step": s.warp_step,
             "min_points": synth.min_points,
             "lambda": animation.lam,

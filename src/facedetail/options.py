@@ -51,7 +51,7 @@ def _smooth_rows():
 def _synthesis_rows():
     from typing import get_args
 
-    from .synthesis import MODES, SynthesisSettings, Warp
+    from .synthesis import MODES, Colour, SynthesisSettings, Warp
 
     d = _defaults(SynthesisSettings)
     return [
@@ -72,6 +72,12 @@ def _synthesis_rows():
             "how the face is warped onto the target points: piecewise_affine (exact at "
             "the points) or beier_neely (the thesis's field warp)",
             {"choices": get_args(Warp), "default": d["warp"]},
+        ),
+        (
+            "--colour",
+            "how Cr, Cb are made: blend (per region, half resolution) or select (their "
+            "detail chosen like the luminance's high bands, full resolution)",
+            {"choices": get_args(Colour), "default": d["colour"]},
         ),
         (
             "--warp-step",
@@ -377,6 +383,7 @@ def synthesis_settings(args: argparse.Namespace):
         min_points=args.min_points,
         warp=args.warp,
         warp_step=args.warp_step,
+        colour=args.colour,
     )
     return settings.validate()
 

@@ -55,12 +55,21 @@ from __future__ import annotations
 
 from ..errors import ClampWarning
 from .modes import MODES, Mode
-from .synthesizer import Selection, SpanCheck, SynthesisSettings, Synthesizer, Warp, check_span
+from .synthesizer import (
+    Colour,
+    Selection,
+    SpanCheck,
+    SynthesisSettings,
+    Synthesizer,
+    Warp,
+    check_span,
+)
 from .weights import simplex_least_squares
 
 __all__ = [
     "MODES",
     "ClampWarning",
+    "Colour",
     "Mode",
     "Selection",
     "SpanCheck",
