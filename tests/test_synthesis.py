@@ -459,3 +459,23 @@ def test_selected_colour_gives_a_prototype_back_whole(synth, syn):
     # Blended colour is blurred by its half resolution.
     blurred = synth.canvas(synth.select(w, "enhance"))
     assert np.abs(blurred[..., 1:] - syn.model.images[3, ..., 1:]).max() > 1e-3
+
+
+def test_closed_target_lids_and_lips_show_nothing_from_between_them(synth, syn):
+    # The default warp carries the lids' and lips' skin onto a closed target: no output
+    # pixel is taken from inside the reference's eye or mouth opening.
+    from matplotlib.path import Path as Polygon
+
+    model = syn.model
+    target = model.reference.copy()
+    for upper, lower in ((37, 41), (38, 40), (61, 67), (62, 66), (63, 65)):
+        target[[upper, lower]] = (target[upper] + target[lower]) / 2
+    src = synth.warp_map(target).reshape(-1, 2)
+    field = synth.replace(warp="beier_neely").warp_map(target).reshape(-1, 2)
+    for outline in (range(36, 42), range(60, 68)):
+        ring = model.reference[list(outline)]
+        centre = ring.mean(axis=0)
+        inner = Polygon(centre + 0.6 * (ring - centre))  # well inside the opening
+        assert inner.contains_points(centre[None])[0]
+        assert not inner.contains_points(src).any()
+        assert inner.contains_points(field).any()  # the thesis's field warp leaves some
