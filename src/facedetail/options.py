@@ -71,7 +71,8 @@ def _synthesis_rows():
             "--warp",
             "how the face is warped onto the target points: piecewise_affine (exact at "
             "the points) or beier_neely (the thesis's field warp)",
-            {"choices": get_args(Warp), "default": d["warp"]},
+            # not "warp": build's settings take every option named like a BuildConfig field
+            {"choices": get_args(Warp), "default": d["warp"], "dest": "target_warp"},
         ),
         (
             "--colour",
@@ -381,7 +382,7 @@ def synthesis_settings(args: argparse.Namespace):
     settings = SynthesisSettings(
         auto_threshold=args.auto_threshold,
         min_points=args.min_points,
-        warp=args.warp,
+        warp=args.target_warp,
         warp_step=args.warp_step,
         colour=args.colour,
     )
