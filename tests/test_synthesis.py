@@ -79,6 +79,14 @@ def test_simplex_least_squares_recovers_a_convex_combination():
     np.testing.assert_allclose(w, truth, atol=1e-6)
     far = simplex_least_squares(a, a @ truth + 50 * rng.normal(size=40))
     assert far.min() >= 0 and far.sum() == pytest.approx(1.0)
+    # The solver's constraint arrays are shared by every solve: it must not write them.
+    from facedetail.synthesis.weights import _simplex_constraints
+
+    sense = np.zeros(7, dtype=np.intc)
+    sense[6] = 5
+    fresh = (np.ones((1, 6)), np.r_[np.full(6, 1e30), 1.0], np.r_[np.zeros(6), 1.0], sense)
+    for used, made in zip(_simplex_constraints(6), fresh, strict=True):
+        np.testing.assert_array_equal(used, made)
 
 
 def test_region_weights_obey_the_constraints_and_recover_known_weights(synth, syn):

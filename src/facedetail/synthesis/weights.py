@@ -23,6 +23,7 @@ array([0.75, 0.25])
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
@@ -118,6 +119,20 @@ def simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return _simplex_qp(p, q)
 
 
+@functools.lru_cache(maxsize=8)
+def _simplex_constraints(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """daqp's form of the simplex for n weights, made once per n.
+
+    daqp reads them through writable buffers but does not write (a test holds them
+    unchanged), so one set serves every solve: eq 12 is 20-odd small QPs a frame,
+    and building these was a fifth of their time.
+    """
+    upper, lower = np.r_[np.full(n, 1e30), 1.0], np.r_[np.zeros(n), 1.0]
+    sense = np.zeros(n + 1, dtype=np.intc)
+    sense[n] = 5  # the last row is an equality
+    return np.ones((1, n)), upper, lower, sense
+
+
 def _simplex_qp(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """``min ½ wᵀpw + qᵀw`` on the simplex: daqp directly (simple bounds, one equality).
 
@@ -128,10 +143,8 @@ def _simplex_qp(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     import daqp
 
     n = len(q)
-    upper, lower = np.r_[np.full(n, 1e30), 1.0], np.r_[np.zeros(n), 1.0]
-    sense = np.zeros(n + 1, dtype=np.intc)
-    sense[n] = 5  # the last row is an equality
-    x, _, flag, _ = daqp.solve(p, q, np.ones((1, n)), upper, lower, sense)
+    eq, upper, lower, sense = _simplex_constraints(n)
+    x, _, flag, _ = daqp.solve(p, q, eq, upper, lower, sense)
     if flag <= 0:  # pragma: no cover - not seen
         g, h, eq, one = -np.eye(n), np.zeros(n), np.ones((1, n)), np.ones(1)
         x = _solve(p, q, _FRAME_SOLVERS, "weight", G=g, h=h, A=eq, b=one)
