@@ -151,6 +151,23 @@ def test_a_range_renders_exactly_the_frames_of_the_full_animation(tmp_path, synt
         assert np.array_equal(some[k], posed(render(synth, p, t), full.pose[t]))
 
 
+def test_a_pipelined_animation_is_the_serial_one_byte_for_byte(tmp_path, synth):
+    # What `facedetail animate` does: frames rendered in write_video's worker thread while
+    # the previous ones are encoded, against one after the other in this thread.
+    sm = synthetic_model()
+    drive = load_drive(_write_points(tmp_path / "drive.json", sm.points[:10]), sm.model)
+    p = plan(synth, drive.points)
+    serial, piped = tmp_path / "serial.mp4", tmp_path / "piped.mp4"
+    assert write_video(serial, render_drive(synth, p, drive), drive.fps, ahead=0) == 10
+    assert write_video(piped, render_drive(synth, p, drive), drive.fps) == 10
+    assert serial.read_bytes() == piped.read_bytes()
+    expected = [posed(render(synth, p, t), drive.pose[t]) for t in range(10)]
+    decoded = list(open_source(piped).iter_frames())
+    assert len(decoded) == 10
+    for want, got in zip(expected, decoded, strict=True):  # H.264 at crf 16: near, not equal
+        assert np.abs(want.astype(int) - got).mean() < 3
+
+
 # ------------------------------------------------------------------ a video drive with sound
 
 
@@ -219,6 +236,24 @@ def clip(tmp_path_factory):
     path = tmp_path_factory.mktemp("drive") / "performance.mp4"
     _write_clip(path, sm.frames[:20])
     return path
+
+
+class _ByFrame(_KnownPoints):
+    """The known points moved by the frame's mean value: the track depends on the pixels."""
+
+    def __call__(self, frame):
+        return super().__call__(frame) + frame.mean() / 255.0
+
+
+def test_tracking_a_video_decoded_ahead_gives_the_same_drive(clip):
+    sm = synthetic_model()
+    serial, ahead = (
+        load_drive(clip, sm.model, "no", smooth=0.0, tracker=_ByFrame(sm.points[:20]), ahead=k)
+        for k in (0, None)
+    )
+    assert serial.found.all() and np.array_equal(serial.points, ahead.points)
+    shift = serial.points - sm.points[:20]
+    assert np.ptp(shift[:, 0, 0]) > 0  # the frames differ, and came in their order
 
 
 def _video_drive(clip, **kw):

@@ -35,6 +35,77 @@ def test_non_contiguous_frames_give_the_same_points(man_mouth_frames):
     np.testing.assert_array_equal(tracker(frame), tracker(view))
 
 
+@pytest.fixture(scope="module")
+def consecutive():
+    """The first 40 consecutive frames of man-mouth (the fixture's are 4 frames apart)."""
+    from conftest import clip_path
+
+    from facedetail.io import open_source
+
+    return open_source(clip_path("man-mouth")).read(list(range(40)))
+
+
+def _raw(frames, tracker):
+    return np.stack(
+        [p if (p := tracker(f)) is not None else np.full((68, 2), np.nan) for f in frames]
+    )
+
+
+def test_following_the_face_agrees_with_detecting_on_every_frame(consecutive):
+    every, follow = DlibTracker(redetect_every=1), DlibTracker(redetect_every=10)
+    reference, followed = _raw(consecutive, every), _raw(consecutive, follow)
+    assert every.detections == 40 and every.checks == 0
+    # Detected on frames 0, 10, 20, 30 only: the check on the crop never lost this face.
+    assert follow.detections == 4 and follow.checks == 36
+    assert not np.isnan(followed).any()
+    gap = np.linalg.norm(followed - reference, axis=-1)
+    # The tolerance is the reference's own: how far detecting on every frame moves when its
+    # detection scale changes by 10 % (its box moves by a HOG cell now and then).
+    itself = np.linalg.norm(
+        _raw(consecutive, DlibTracker(352, redetect_every=1)) - reference, axis=-1
+    )
+    assert np.median(gap) <= max(np.median(itself), 1.0)
+    assert np.percentile(gap, 95) <= np.percentile(itself, 95)
+    assert 0 < gap.max() <= itself.max()  # following is not detecting under another name
+    np.testing.assert_array_equal(followed, _raw(consecutive, DlibTracker(redetect_every=10)))
+
+
+def test_a_followed_face_that_vanishes_is_noticed_on_that_frame(consecutive):
+    f = list(consecutive[:12])
+    grey = np.full_like(f[0], 128)
+    box = DlibTracker(redetect_every=1)._detected_box(f[5])
+    covered = f[5].copy()
+    x0, y0, x1, y1 = (round(v) for v in box)
+    covered[y0:y1, x0:x1] = covered[y0:y1, x0:x1].reshape(-1, 3).mean(axis=0).astype(np.uint8)
+    moved = np.ascontiguousarray(np.roll(f[8], 90, axis=1))  # the whole face 90 px to the right
+    frames = [f[0], f[1], f[2], grey, f[3], f[4], covered, f[6], f[7], moved, f[9], f[10]]
+    reference = _raw(frames, DlibTracker(redetect_every=1))
+    gone = np.isnan(reference).any(axis=(1, 2))
+    assert gone.tolist() == [i in (3, 6) for i in range(12)]  # what must be seen
+    tracker = DlibTracker(redetect_every=100)
+    for i, frame in enumerate(frames):
+        before = tracker.detections
+        points = tracker(frame)
+        if i in (3, 6):
+            assert points is None, f"frame {i}: the face is gone, but points came back"
+        else:
+            assert points is not None
+        if i in (3, 4, 6, 7, 9, 10):  # lost, back, moved there and back: detected at once
+            assert tracker.detections > before, f"frame {i}"
+            if points is not None:  # the reference's own detection
+                np.testing.assert_array_equal(points, reference[i])
+        elif i:
+            assert tracker.detections == before, f"frame {i}"  # followed
+    _, found = track_frames(frames, DlibTracker(redetect_every=100))
+    assert found.tolist() == (~gone).tolist()
+
+
+def test_redetect_every_must_be_a_positive_integer():
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match="redetect_every must be a positive integer"):
+            DlibTracker(redetect_every=bad)
+
+
 def test_no_face_in_a_blank_frame():
     assert DlibTracker()(np.full((240, 320, 3), 128, np.uint8)) is None
 

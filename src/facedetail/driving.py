@@ -308,6 +308,7 @@ def load_drive(
     start: int | None = None,
     end: int | None = None,
     tracker=None,
+    ahead: int | None = None,
 ) -> Drive:
     """Read or track a driving performance and turn it into the actor's target points.
 
@@ -334,6 +335,9 @@ def load_drive(
         plan over it renders these frames exactly as a full render would.
     tracker : Tracker, optional
         For a video: the landmark tracker (default dlib's).
+    ahead : int, optional
+        For a video: frames decoded ahead of the tracker in a worker thread
+        (:func:`facedetail.tracking.track_source`; 0: none).
 
     Returns
     -------
@@ -374,7 +378,7 @@ def load_drive(
     else:
         source = open_source(path)
         span = frame_range(len(source), start, end, str(path))
-        track = track_source(source, smooth, tracker=tracker, progress=progress)
+        track = track_source(source, smooth, tracker=tracker, progress=progress, ahead=ahead)
         names = source.names
         own = _same_file(source.path, model.source)
         video = source.path

@@ -62,6 +62,7 @@ import io as _stdio
 import json
 import math
 import os
+import queue
 import secrets
 import shutil
 import signal
@@ -71,13 +72,14 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Literal
+from typing import Generic, Literal, TypeVar
 
 import numpy as np
 
 from .errors import InputError
 
 __all__ = [
+    "AHEAD",
     "IMAGE_SUFFIXES",
     "MAX_COORDINATE",
     "OUTPUT_MARKER",
@@ -85,6 +87,7 @@ __all__ = [
     "VIDEO_OUTPUT_SUFFIXES",
     "AudioSource",
     "FrameSource",
+    "ReadAhead",
     "Terminated",
     "Track",
     "atomic_dir",
@@ -93,6 +96,7 @@ __all__ = [
     "check_output",
     "match_frame_size",
     "open_source",
+    "read_ahead",
     "read_track",
     "terminate_on_signals",
     "write_image",
@@ -561,6 +565,159 @@ def check_output(
 
 
 # --------------------------------------------------------------------------- frames
+
+T = TypeVar("T")
+
+#: Items :func:`read_ahead` keeps ready for its consumer by default: enough to smooth out one
+#: slow item, few enough that frames do not pile up in memory (a 480² frame is 0.7 MB).
+AHEAD = 2
+_POLL = 0.05  # s between the producer's looks at the stop flag while its queue is full
+
+
+def _produce(items: Iterable, out: queue.Queue, stop: threading.Event) -> None:
+    """The producer thread of :class:`ReadAhead` (a function, so that the reader can be freed)."""
+
+    def put(entry) -> bool:
+        while not stop.is_set():
+            try:
+                out.put(entry, timeout=_POLL)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    it = None
+    try:
+        it = iter(items)
+        while not stop.is_set():
+            try:
+                item = next(it)
+            except StopIteration:
+                put(("done", None))
+                return
+            if not put(("item", item)):
+                return
+    except BaseException as exc:  # handed to the consumer, raised there
+        put(("error", exc))
+    finally:
+        close = getattr(it, "close", None)
+        if close is not None:  # a generator left midway runs its cleanup here, in its thread
+            with contextlib.suppress(Exception):
+                close()
+
+
+class ReadAhead(Generic[T]):
+    """Iterate ``items`` in a worker thread, up to ``depth`` items ahead of the consumer.
+
+    Decoding, tracking, synthesis and encoding release the GIL for most of
+    their time (OpenCV, numpy, numba, FFmpeg), so a producer in a thread runs
+    alongside its consumer.  Items come in their order and unchanged.  An
+    exception of the producer is raised by the consumer's next ``next()``;
+    :meth:`close` (or leaving the ``with`` block, also by an exception, an
+    interrupt or :class:`Terminated`) stops the producer after its current
+    item, closes a generator it was iterating (running its ``finally``
+    blocks) and waits for it, so nothing is produced after the consumer has
+    cleaned up.  The producer is never interrupted by a signal: Python runs
+    signal handlers in the main thread, the consumer's.
+
+    Parameters
+    ----------
+    items : iterable
+        Iterated in the worker thread only.
+    depth : int
+        Items kept ready (at least 1).
+
+    Example
+    -------
+    >>> with ReadAhead(x * x for x in range(4)) as squares:
+    ...     list(squares)
+    [0, 1, 4, 9]
+    """
+
+    def __init__(self, items: Iterable[T], depth: int = AHEAD) -> None:
+        if isinstance(depth, bool) or not isinstance(depth, int) or depth < 1:
+            raise ValueError(f"depth must be a positive integer, got {depth!r}")
+        self._queue: queue.Queue = queue.Queue(depth)
+        self._stop = threading.Event()
+        self._finished = False
+        self._thread = threading.Thread(
+            target=_produce, args=(items, self._queue, self._stop), name="read-ahead", daemon=True
+        )
+        self._thread.start()
+
+    def __iter__(self) -> ReadAhead[T]:
+        return self
+
+    def __next__(self) -> T:
+        if self._finished:
+            raise StopIteration
+        kind, value = self._queue.get()
+        if kind == "item":
+            return value
+        self._finished = True
+        self._thread.join()
+        if kind == "error":
+            raise value
+        raise StopIteration
+
+    def close(self) -> None:
+        """Stop the producer after its current item and wait for it (idempotent)."""
+        self._finished = True
+        self._stop.set()
+        while self._thread.is_alive():
+            self._thread.join(_POLL)
+        with contextlib.suppress(queue.Empty):  # drop the frames it had ready
+            while True:
+                self._queue.get_nowait()
+
+    def __enter__(self) -> ReadAhead[T]:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # abandoned unclosed: let the producer end
+        stop = getattr(self, "_stop", None)
+        if stop is not None:
+            stop.set()
+
+
+class _InThread(Generic[T]):
+    """:func:`read_ahead` with depth 0: the items iterated by the consumer itself."""
+
+    def __init__(self, items: Iterable[T]) -> None:
+        self._it = iter(items)
+
+    def __iter__(self) -> Iterator[T]:
+        return self._it
+
+    def close(self) -> None:
+        close = getattr(self._it, "close", None)
+        if close is not None:
+            close()
+
+    def __enter__(self) -> _InThread[T]:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_ahead(items: Iterable[T], depth: int = AHEAD) -> ReadAhead[T] | _InThread[T]:
+    """``items`` produced in a worker thread ``depth`` ahead (:class:`ReadAhead`); 0: in this one.
+
+    Use it as a context manager, so that the producer is stopped however the
+    consumer ends.
+
+    Example
+    -------
+    >>> with read_ahead(iter("abc"), 0) as letters:
+    ...     "".join(letters)
+    'abc'
+    """
+    if depth == 0:
+        return _InThread(items)
+    return ReadAhead(items, depth)
 
 
 @dataclass
@@ -1549,8 +1706,14 @@ def write_video(
     fps: float,
     crf: int = 16,
     audio: AudioSource | None = None,
+    ahead: int = AHEAD,
 ) -> int:
     """Encode RGB uint8 frames as H.264 (yuv420p) with PyAV, atomically, with their sound.
+
+    The frames are taken from ``frames`` in a worker thread (:class:`ReadAhead`)
+    while the previous ones are encoded, so a generator that synthesizes them
+    runs alongside the encoder; the file is the same as when they are taken
+    one by one (``ahead=0``).
 
     Parameters
     ----------
@@ -1567,6 +1730,9 @@ def write_video(
         container allows the codec (AAC does, in every suffix here);
         otherwise the span is re-encoded as AAC.  Audio and video packets
         are interleaved by time as the frames come.
+    ahead : int
+        Frames made ahead of the encoder in the worker thread (copied there, so a
+        producer may reuse its buffer); 0 takes them in this thread.
 
     Returns
     -------
@@ -1589,9 +1755,12 @@ def write_video(
     sound: _Audio | None = None
     try:
         with atomic_path(path) as tmp:
-            with av.open(str(tmp), mode="w", format=_AUDIO_FORMATS[suffix]) as container:
+            with (
+                av.open(str(tmp), mode="w", format=_AUDIO_FORMATS[suffix]) as container,
+                read_ahead(_owned(frames) if ahead else frames, ahead) as items,
+            ):
                 stream = None
-                for frame in frames:
+                for frame in items:
                     frame = np.asarray(frame, dtype=np.uint8)
                     if stream is None:
                         h, w = frame.shape[:2]
@@ -1623,3 +1792,10 @@ def write_video(
         if sound is not None:
             sound.close()
     return count
+
+
+def _owned(frames: Iterable[np.ndarray]) -> Iterator[np.ndarray]:
+    """Each frame as a uint8 copy of its own: the producer may overwrite its buffer once the
+    frame is handed over, while the encoder has not taken it yet."""
+    for frame in frames:
+        yield np.array(frame, dtype=np.uint8)

@@ -187,8 +187,13 @@ def track_source(
     smooth: float | None = None,
     tracker: Tracker | None = None,
     progress: Progress | None = None,
+    ahead: int | None = None,
 ):
     """Track every frame of a video or image folder.
+
+    The frames are decoded in a worker thread (:func:`facedetail.io.read_ahead`)
+    while the previous ones are tracked; the points are the same as when they
+    are decoded one by one (``ahead=0``).
 
     Parameters
     ----------
@@ -198,6 +203,9 @@ def track_source(
         Stabilization strength (:func:`check_smooth`; default by the source's kind).
     tracker : Tracker, optional
     progress : callable, optional
+    ahead : int, optional
+        Frames decoded ahead of the tracker (default :data:`facedetail.io.AHEAD`;
+        0: decode in this thread).
 
     Returns
     -------
@@ -210,12 +218,13 @@ def track_source(
     >>> from facedetail.io import open_source
     >>> track = track_source(open_source("clip.mp4"))  # doctest: +SKIP
     """
-    from ..io import Track
+    from ..io import AHEAD, Track, read_ahead
 
     strength = check_smooth(smooth, source.kind)
     wrap = progress or no_progress
-    frames = wrap(source.iter_frames(), "track", total=len(source))
-    points, found = track_frames(frames, tracker, smooth=strength)
+    with read_ahead(source.iter_frames(), AHEAD if ahead is None else ahead) as decoded:
+        frames = wrap(decoded, "track", total=len(source))
+        points, found = track_frames(frames, tracker, smooth=strength)
     return Track(points, found, source.fps, source.size, _resolved(source.path))
 
 

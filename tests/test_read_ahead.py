@@ -1,0 +1,130 @@
+"""io.read_ahead and the pipelined write_video: same output as one by one, clean ends."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+from _faults import part_files
+
+from facedetail.errors import InputError
+from facedetail.io import ReadAhead, Terminated, read_ahead, terminate_on_signals, write_video
+
+
+def _frames(n, size=(37, 50), seed=0):
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, 256, (*size, 3), dtype=np.uint8) for _ in range(n)]
+
+
+def test_items_come_in_order_unchanged_from_another_thread():
+    seen = set()
+
+    def made():
+        for i in range(50):
+            seen.add(threading.current_thread().name)
+            yield i
+
+    with ReadAhead(made(), 3) as items:
+        assert list(items) == list(range(50))
+    assert seen == {"read-ahead"}
+    with read_ahead(made(), 0) as items:  # depth 0: in this thread
+        assert list(items) == list(range(50))
+    assert threading.current_thread().name in seen
+    with pytest.raises(ValueError, match="depth must be a positive integer"):
+        ReadAhead([], 0)
+
+
+def test_an_error_of_the_producer_is_raised_by_the_consumer_after_the_items_before_it():
+    def made():
+        yield 1
+        yield 2
+        raise InputError("clip.mp4: frame 2 cannot be decoded")
+
+    got = []
+    with pytest.raises(InputError, match="frame 2 cannot be decoded"), read_ahead(made()) as items:
+        got.extend(items)
+    assert got == [1, 2]
+
+
+def test_closing_stops_the_producer_and_runs_its_cleanup():
+    made, cleaned = [], threading.Event()
+
+    def endless():
+        try:
+            for i in range(10**6):
+                made.append(i)
+                yield i
+        finally:
+            cleaned.set()
+
+    reader = ReadAhead(endless(), 2)
+    assert [next(reader) for _ in range(5)] == list(range(5))
+    reader.close()
+    assert cleaned.is_set() and not reader._thread.is_alive()
+    assert len(made) <= 5 + 2 + 1  # what was taken, the queue, the one in the producer's hand
+    with pytest.raises(StopIteration):
+        next(reader)
+
+
+def test_pipelined_video_is_byte_identical_to_the_serial_one(tmp_path):
+    frames = _frames(12)  # odd height: padded the same way in both
+    serial, piped = tmp_path / "serial.mp4", tmp_path / "piped.mp4"
+    assert write_video(serial, iter(frames), 25.0, ahead=0) == 12
+    assert write_video(piped, iter(frames), 25.0) == 12
+    assert serial.read_bytes() == piped.read_bytes()
+
+
+def test_a_producer_that_reuses_its_buffer_still_gives_every_frame(tmp_path):
+    frames = _frames(10, (32, 32))
+
+    def reused():
+        buffer = np.empty_like(frames[0])
+        for f in frames:
+            buffer[:] = f  # the next frame overwrites the one handed over
+            yield buffer
+
+    serial, piped = tmp_path / "serial.mp4", tmp_path / "piped.mp4"
+    write_video(serial, iter(frames), 25.0, ahead=0)
+    write_video(piped, reused(), 25.0, ahead=3)
+    assert serial.read_bytes() == piped.read_bytes()
+
+
+def test_an_error_while_frames_are_made_ahead_leaves_no_output(tmp_path):
+    target = tmp_path / "out.mp4"
+    target.write_bytes(b"the previous output")
+
+    def failing():
+        yield from _frames(4)
+        raise InputError("drive.json: frame 4 has no points")
+
+    with pytest.raises(InputError, match="frame 4 has no points"):
+        write_video(target, failing(), 25.0)
+    assert target.read_bytes() == b"the previous output" and part_files(tmp_path) == []
+
+
+def test_a_signal_while_frames_are_made_ahead_stops_the_producer_and_leaves_no_output(tmp_path):
+    target = tmp_path / "out.mp4"
+    stopped, after = threading.Event(), []
+
+    def frames():
+        try:
+            for i, f in enumerate(_frames(200, (32, 32))):
+                if i == 6:  # from the producer thread: Python runs the handler in the main one
+                    os.kill(os.getpid(), signal.SIGTERM)
+                if i > 6:
+                    after.append(i)
+                    time.sleep(0.01)  # bounded: 2 s at most if the signal were lost
+                yield f
+        finally:
+            stopped.set()
+
+    before = threading.active_count()
+    with pytest.raises(Terminated), terminate_on_signals():
+        write_video(target, frames(), 25.0)
+    assert stopped.is_set() and threading.active_count() == before
+    assert len(after) < 20  # stopped within a few frames of the signal, not at the end
+    assert not target.exists() and part_files(tmp_path) == []
