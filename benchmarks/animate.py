@@ -153,7 +153,9 @@ def tracking(data: Path) -> dict:
         ev_new = _run(changed, DlibTracker(), 0.0)["raw"]
         found_ref = ~np.isnan(ev_ref).any(axis=(1, 2))
         found_new = ~np.isnan(ev_new).any(axis=(1, 2))
-        off = np.nanmax(np.linalg.norm(ev_new - ev_ref, axis=-1), axis=1)
+        both = found_ref & found_new
+        off = np.zeros(len(changed))
+        off[both] = np.linalg.norm(ev_new[both] - ev_ref[both], axis=-1).max(axis=1)
         disagree = [
             {"frame": int(k), "event": kinds.get(k, f"after {kinds.get(k - 1, '')}".strip())}
             for k in range(len(changed))

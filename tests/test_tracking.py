@@ -195,6 +195,40 @@ def test_tracking_with_smoothing_is_deterministic_and_stays_near_dlib(man_mouth_
     np.testing.assert_array_equal(track_frames(frames, smooth=4.0)[0], smoothed)
 
 
+class _Drifting:
+    """Points moving 0.5 px a frame to the right; none on frame 4."""
+
+    n_points, scheme_name = 9, "markers"
+
+    def __init__(self):
+        self.t = 0
+        self.base = np.stack(np.meshgrid([20.0, 32.0, 44.0], [20.0, 30.0, 40.0]), -1).reshape(9, 2)
+
+    def __call__(self, frame):
+        self.t += 1
+        return None if self.t == 5 else self.base + np.array([0.5 * (self.t - 1), 0.0])
+
+    def reset(self):
+        self.t = 0
+
+
+def test_the_flow_worked_out_beside_the_tracker_is_the_flow_frame_after_frame():
+    rng = np.random.default_rng(4)
+    texture = cv2.GaussianBlur(rng.integers(0, 256, (64, 80, 3), dtype=np.uint8), (5, 5), 1.0)
+    shift = [np.float32([[1, 0, 0.5 * t], [0, 1, 0]]) for t in range(9)]
+    frames = [cv2.warpAffine(texture, m, (80, 64), flags=cv2.INTER_CUBIC) for m in shift]
+    points, found = track_frames(frames, _Drifting(), smooth=4.0)
+    # The same, one step after the other.
+    raw, _ = track_frames(frames, _Drifting())
+    grey = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames]
+    motion, ok = np.zeros_like(raw), np.zeros(raw.shape[:2], bool)
+    for t in range(1, 9):
+        if found[t] and found[t - 1]:
+            motion[t], ok[t] = landmark_flow(grey[t - 1], grey[t], raw[t - 1])
+    assert found.tolist() == [True] * 4 + [False] + [True] * 4 and ok[1:4].any()
+    np.testing.assert_array_equal(points, smooth_track(raw, found, motion, ok, 4.0))
+
+
 class _Source:
     """What align_track reads of a FrameSource."""
 

@@ -15,6 +15,7 @@ counts as not found: its frame would be aligned from smeared border pixels.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -159,27 +160,47 @@ def track_frames(
     tracker = tracker or DlibTracker()
     n = tracker.n_points
     loop = frames if progress is None else progress(frames, "track")
-    points, found, motion, motion_ok = [], [], [], []
-    grey_before = None
-    for frame in loop:
-        pts = tracker(frame)
-        if pts is not None and not inside_frame(pts, frame.shape[:2]):
-            pts = None
-        grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY) if smooth else None
-        m, ok = np.zeros((n, 2)), np.zeros(n, bool)
-        if smooth and pts is not None and found and found[-1]:
-            m, ok = landmark_flow(grey_before, grey, points[-1])
-        motion.append(m)
-        motion_ok.append(ok)
-        grey_before = grey
-        found.append(pts is not None)
-        points.append(pts if pts is not None else np.full((n, 2), np.nan))
+    points, found, flows = [], [], []
+    flow = _Flow(n)
+    # The optical flow of frame t (OpenCV, without the GIL) runs in a thread while the
+    # tracker (dlib, which holds the GIL) works on frame t+1: the same numbers, sooner.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="flow") as pool:
+        for frame in loop:
+            pts = tracker(frame)
+            if pts is not None and not inside_frame(pts, frame.shape[:2]):
+                pts = None
+            if smooth:
+                follows = pts is not None and found and found[-1]
+                if len(flows) > 1:
+                    flows[-2].result()  # at most two frames waiting for their flow
+                grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
+                flows.append(pool.submit(flow, grey, points[-1] if follows else None))
+            found.append(pts is not None)
+            points.append(pts if pts is not None else np.full((n, 2), np.nan))
+        motions = [f.result() for f in flows]
     if not points:
         raise InputError("no frames to track")
     points, found = np.stack(points), np.array(found)
     if smooth:
-        points = smooth_track(points, found, np.stack(motion), np.stack(motion_ok), smooth)
+        motion, motion_ok = (np.stack(m) for m in zip(*motions, strict=True))
+        points = smooth_track(points, found, motion, motion_ok, smooth)
     return points, found
+
+
+class _Flow:
+    """The motion of the previous frame's points into each grey frame, frame after frame.
+
+    Called in frame order (by one worker thread): it keeps the previous grey frame.
+    """
+
+    def __init__(self, n_points: int) -> None:
+        self.n, self.grey = n_points, None
+
+    def __call__(self, grey: np.ndarray, before: np.ndarray | None):
+        previous, self.grey = self.grey, grey
+        if before is None:
+            return np.zeros((self.n, 2)), np.zeros(self.n, bool)
+        return landmark_flow(previous, grey, before)
 
 
 def track_source(
