@@ -70,6 +70,25 @@ def test_closing_stops_the_producer_and_runs_its_cleanup():
         next(reader)
 
 
+def test_a_reader_closed_before_its_first_item_never_starts_its_producer():
+    started, cleaned = threading.Event(), threading.Event()
+
+    def made():
+        started.set()
+        try:
+            yield 1
+        finally:
+            cleaned.set()
+
+    gen = made()
+    next(gen)  # started, so that closing it runs its finally
+    started.clear()
+    with ReadAhead(gen) as reader:
+        pass  # as when a signal comes while the ``with`` is entered
+    assert not reader._thread.is_alive() and reader._thread.ident is None
+    assert cleaned.is_set() and not started.is_set()
+
+
 def test_pipelined_video_is_byte_identical_to_the_serial_one(tmp_path):
     frames = _frames(12)  # odd height: padded the same way in both
     serial, piped = tmp_path / "serial.mp4", tmp_path / "piped.mp4"

@@ -611,7 +611,9 @@ class ReadAhead(Generic[T]):
 
     Decoding, tracking, synthesis and encoding release the GIL for most of
     their time (OpenCV, numpy, numba, FFmpeg), so a producer in a thread runs
-    alongside its consumer.  Items come in their order and unchanged.  An
+    alongside its consumer.  Items come in their order and unchanged.  The
+    producer starts at the first ``next()`` (inside the consumer's ``with``
+    block, so a signal while entering it leaves no producer running).  An
     exception of the producer is raised by the consumer's next ``next()``;
     :meth:`close` (or leaving the ``with`` block, also by an exception, an
     interrupt or :class:`Terminated`) stops the producer after its current
@@ -637,13 +639,13 @@ class ReadAhead(Generic[T]):
     def __init__(self, items: Iterable[T], depth: int = AHEAD) -> None:
         if isinstance(depth, bool) or not isinstance(depth, int) or depth < 1:
             raise ValueError(f"depth must be a positive integer, got {depth!r}")
+        self._items: Iterable[T] | None = items
         self._queue: queue.Queue = queue.Queue(depth)
         self._stop = threading.Event()
         self._finished = False
         self._thread = threading.Thread(
             target=_produce, args=(items, self._queue, self._stop), name="read-ahead", daemon=True
         )
-        self._thread.start()
 
     def __iter__(self) -> ReadAhead[T]:
         return self
@@ -651,6 +653,9 @@ class ReadAhead(Generic[T]):
     def __next__(self) -> T:
         if self._finished:
             raise StopIteration
+        if self._items is not None:  # the first next(): start the producer
+            self._items = None
+            self._thread.start()
         kind, value = self._queue.get()
         if kind == "item":
             return value
@@ -664,8 +669,18 @@ class ReadAhead(Generic[T]):
         """Stop the producer after its current item and wait for it (idempotent)."""
         self._finished = True
         self._stop.set()
-        while self._thread.is_alive():
-            self._thread.join(_POLL)
+        if self._items is not None:  # never started: the items are closed here
+            items, self._items = self._items, None
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()
+        try:
+            while self._thread.is_alive():
+                self._thread.join(_POLL)
+        except BaseException:  # a signal while waiting: still wait (one item), then raise it
+            while self._thread.is_alive():
+                self._thread.join(_POLL)
+            raise
         with contextlib.suppress(queue.Empty):  # drop the frames it had ready
             while True:
                 self._queue.get_nowait()
