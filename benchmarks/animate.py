@@ -221,6 +221,7 @@ def _animate(model_path, drive_path, out: Path, ahead: int | None, tracker=None)
     from facedetail.synthesis import Synthesizer
 
     model = load_model(model_path)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     drive = load_drive(drive_path, model, tracker=tracker, ahead=ahead)
     t1 = time.perf_counter()
@@ -232,6 +233,7 @@ def _animate(model_path, drive_path, out: Path, ahead: int | None, tracker=None)
     ahead = AHEAD if ahead is None else ahead
     count = write_video(out, frames, drive.fps, audio=drive.audio, ahead=ahead)
     t4 = time.perf_counter()
+    cpu = time.process_time() - c0
     total = t4 - t0
     return {
         "frames": count,
@@ -244,6 +246,7 @@ def _animate(model_path, drive_path, out: Path, ahead: int | None, tracker=None)
             "render_and_encode": round(t4 - t3, 2),
         },
         "render_and_encode_fps": round(count / (t4 - t3), 2),
+        "cpu_s": round(cpu, 2),  # process CPU time: the work, whatever the overlap
         "sha256": _sha(out),
     }
 
