@@ -15,6 +15,7 @@ counts as not found: its frame would be aligned from smeared border pixels.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -159,27 +160,47 @@ def track_frames(
     tracker = tracker or DlibTracker()
     n = tracker.n_points
     loop = frames if progress is None else progress(frames, "track")
-    points, found, motion, motion_ok = [], [], [], []
-    grey_before = None
-    for frame in loop:
-        pts = tracker(frame)
-        if pts is not None and not inside_frame(pts, frame.shape[:2]):
-            pts = None
-        grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY) if smooth else None
-        m, ok = np.zeros((n, 2)), np.zeros(n, bool)
-        if smooth and pts is not None and found and found[-1]:
-            m, ok = landmark_flow(grey_before, grey, points[-1])
-        motion.append(m)
-        motion_ok.append(ok)
-        grey_before = grey
-        found.append(pts is not None)
-        points.append(pts if pts is not None else np.full((n, 2), np.nan))
+    points, found, flows = [], [], []
+    flow = _Flow(n)
+    # The optical flow of frame t (OpenCV, without the GIL) runs in a thread while the
+    # tracker (dlib, which holds the GIL) works on frame t+1: the same numbers, sooner.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="flow") as pool:
+        for frame in loop:
+            pts = tracker(frame)
+            if pts is not None and not inside_frame(pts, frame.shape[:2]):
+                pts = None
+            if smooth:
+                follows = pts is not None and found and found[-1]
+                if len(flows) > 1:
+                    flows[-2].result()  # at most two frames waiting for their flow
+                grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
+                flows.append(pool.submit(flow, grey, points[-1] if follows else None))
+            found.append(pts is not None)
+            points.append(pts if pts is not None else np.full((n, 2), np.nan))
+        motions = [f.result() for f in flows]
     if not points:
         raise InputError("no frames to track")
     points, found = np.stack(points), np.array(found)
     if smooth:
-        points = smooth_track(points, found, np.stack(motion), np.stack(motion_ok), smooth)
+        motion, motion_ok = (np.stack(m) for m in zip(*motions, strict=True))
+        points = smooth_track(points, found, motion, motion_ok, smooth)
     return points, found
+
+
+class _Flow:
+    """The motion of the previous frame's points into each grey frame, frame after frame.
+
+    Called in frame order (by one worker thread): it keeps the previous grey frame.
+    """
+
+    def __init__(self, n_points: int) -> None:
+        self.n, self.grey = n_points, None
+
+    def __call__(self, grey: np.ndarray, before: np.ndarray | None):
+        previous, self.grey = self.grey, grey
+        if before is None:
+            return np.zeros((self.n, 2)), np.zeros(self.n, bool)
+        return landmark_flow(previous, grey, before)
 
 
 def track_source(
@@ -187,8 +208,13 @@ def track_source(
     smooth: float | None = None,
     tracker: Tracker | None = None,
     progress: Progress | None = None,
+    ahead: int | None = None,
 ):
     """Track every frame of a video or image folder.
+
+    The frames are decoded in a worker thread (:func:`facedetail.io.read_ahead`)
+    while the previous ones are tracked; the points are the same as when they
+    are decoded one by one (``ahead=0``).
 
     Parameters
     ----------
@@ -198,6 +224,9 @@ def track_source(
         Stabilization strength (:func:`check_smooth`; default by the source's kind).
     tracker : Tracker, optional
     progress : callable, optional
+    ahead : int, optional
+        Frames decoded ahead of the tracker (default :data:`facedetail.io.AHEAD`;
+        0: decode in this thread).
 
     Returns
     -------
@@ -210,12 +239,13 @@ def track_source(
     >>> from facedetail.io import open_source
     >>> track = track_source(open_source("clip.mp4"))  # doctest: +SKIP
     """
-    from ..io import Track
+    from ..io import AHEAD, Track, read_ahead
 
     strength = check_smooth(smooth, source.kind)
     wrap = progress or no_progress
-    frames = wrap(source.iter_frames(), "track", total=len(source))
-    points, found = track_frames(frames, tracker, smooth=strength)
+    with read_ahead(source.iter_frames(), AHEAD if ahead is None else ahead) as decoded:
+        frames = wrap(decoded, "track", total=len(source))
+        points, found = track_frames(frames, tracker, smooth=strength)
     return Track(points, found, source.fps, source.size, _resolved(source.path))
 
 
