@@ -18,7 +18,9 @@ machine, one after the other in one process:
 - one interactive edit: new target points to the JPEG bytes the studio sends;
 - ``Synthesizer`` construction (22 prototypes, 480², numba already compiled);
 - in subprocesses: resident memory of a process that loads the model and
-  synthesizes every mode (peak and current), and ``facedetail animate``
+  synthesizes every mode (peak ``VmHWM`` and current ``VmRSS``; not
+  ``ru_maxrss``, which a child started by fork inherits from this large
+  process), and ``facedetail animate``
   end to end from a track and from the video (H.264 encoding included;
   tracking included for the video).
 
@@ -133,7 +135,7 @@ def _edit_ms(synth, points, idx):
 
 
 _MEMORY = """
-import resource, sys, warnings
+import sys, warnings
 import numpy as np
 from facedetail.model_file import load_model
 from facedetail.synthesis import Synthesizer
@@ -144,8 +146,8 @@ warnings.simplefilter("ignore")
 for mode in {modes!r}:
     for p in points:
         synth.synthesize(p, mode)
-rss = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS")][0]
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, rss / 1024)
+status = {l.split(":")[0]: int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("Vm")}
+print(status["VmHWM"] / 1024, status["VmRSS"] / 1024)
 """
 
 
