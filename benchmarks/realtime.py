@@ -146,8 +146,9 @@ warnings.simplefilter("ignore")
 for mode in {modes!r}:
     for p in points:
         synth.synthesize(p, mode)
-status = {l.split(":")[0]: int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("Vm")}
-print(status["VmHWM"] / 1024, status["VmRSS"] / 1024)
+vm = [line.split() for line in open("/proc/self/status") if line.startswith("Vm")]
+kb = dict((row[0].rstrip(":"), int(row[1])) for row in vm)
+print(kb["VmHWM"] / 1024, kb["VmRSS"] / 1024)
 """
 
 
