@@ -2,10 +2,15 @@ import numpy as np
 import pytest
 
 from facedetail.alignment import (
+    TextureFlow,
+    align_prototypes,
     apply_affine,
+    face_mask,
     fit_similarity,
     normalize_tone,
+    residual_flow,
     rgb_to_ycc,
+    texture_weight,
     warp_to_reference,
     ycc_to_rgb,
 )
@@ -71,3 +76,146 @@ def test_tone_match_undoes_an_exposure_change():
     np.testing.assert_allclose(normalize_tone(luma, skin, "none"), luma, rtol=1e-6)
     with pytest.raises(ValueError, match="tone method must be one of"):
         normalize_tone(luma, skin, "histogram")
+
+
+# ------------------------------------------------------------------ texture alignment
+def _texture(shape=(128, 128), seed=5) -> np.ndarray:
+    """Fine random texture, luminance 0..1 (pores rather than shading)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.random(shape).astype(np.float32), (0, 0), 1.2)
+    return (img - img.min()) / (img.max() - img.min())
+
+
+def _shifted(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """``img`` sampled at ``x - (dx, dy)``: its content moved by (dx, dy), bicubic."""
+    import cv2
+
+    h, w = img.shape[:2]
+    m = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]])
+    return cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+
+
+def test_residual_flow_recovers_a_subpixel_texture_shift():
+    fixed = _texture()
+    moving = _shifted(fixed, 1.3, -0.6)  # moving(x + (1.3, -0.6)) = fixed(x)
+    weight = np.ones(fixed.shape, np.float32)
+    settings = TextureFlow(max_shift=0.05)
+    flow = residual_flow(moving, fixed, weight, settings, size=128.0)
+    inner = flow[24:-24, 24:-24].reshape(-1, 2)
+    np.testing.assert_allclose(np.median(inner, axis=0), [1.3, -0.6], atol=0.1)
+
+
+def test_residual_flow_is_zero_where_not_allowed_and_limited_elsewhere():
+    fixed = _texture()
+    moving = _shifted(fixed, 3.0, 0.0)
+    weight = np.ones(fixed.shape, np.float32)
+    weight[:, :40] = 0.0
+    flow = residual_flow(moving, fixed, weight, TextureFlow(max_shift=0.01), size=128.0)
+    assert np.all(flow[:, :40] == 0.0)
+    mag = np.linalg.norm(flow, axis=-1)
+    assert mag.max() <= 1.28 + 1e-5  # 1 % of a 128 px face
+    assert np.median(mag[24:-24, 64:-24]) > 1.2  # and it does reach the limit there
+
+
+def test_residual_flow_without_any_allowed_pixel_is_zero():
+    fixed = _texture((40, 40))
+    flow = residual_flow(_shifted(fixed, 1, 0), fixed, np.zeros((40, 40), np.float32))
+    assert flow.shape == (40, 40, 2) and not flow.any()
+
+
+def test_texture_weight_spares_eyes_brows_lips_and_moving_skin():
+    import cv2
+
+    from facedetail.synthetic import synthetic_clip
+
+    _, points, _ = synthetic_clip(2, 256, seed=0)
+    scheme = scheme_for(68)
+    ref = scheme.extend(points[0])
+    shape = (256, 256)
+    weight = texture_weight(shape, scheme, ref)
+    assert weight.min() >= 0 and weight.max() <= 1
+    for idx in (range(36, 48), range(17, 27), range(48, 68)):  # eyes, brows, lips
+        on = np.round(ref[list(idx)]).astype(int)
+        assert np.all(weight[on[:, 1], on[:, 0]] == 0)
+    cheek = np.round((ref[41] + ref[31] + ref[3]) / 3).astype(int)
+    assert weight[cheek[1], cheek[0]] > 0.9
+    outside = ~cv2.dilate(face_mask(shape, scheme, ref).astype(np.uint8), np.ones((3, 3))).astype(
+        bool
+    )
+    assert np.all(weight[outside] == 0)
+    motion = np.zeros(shape)
+    motion[:, 128:] = 100.0  # the right half moves with the expression
+    moving = texture_weight(shape, scheme, ref, motion)
+    assert np.all(moving[:, 128:] == 0)
+    np.testing.assert_array_equal(moving[:, :128], weight[:, :128])
+
+
+def test_a_flow_is_composed_into_the_one_resampling():
+    """Warping with a flow equals one bicubic remap of the frame at the composed positions."""
+    import cv2
+
+    frame = _textured_frame((90, 100))
+    scheme = scheme_for(12)
+    pts = np.random.default_rng(4).uniform(25, 65, (12, 2))
+    shift = np.array([0.5, 0.25], np.float32)  # the head sits half a pixel off: every sample is between
+    sim = fit_similarity(pts + shift, pts)
+    box = (0, 0, 100, 90)
+    yy, xx = np.mgrid[0:90, 0:100].astype(np.float32)
+    flow = np.stack([0.7 + 0.3 * np.sin(xx / 15), -0.4 + 0.0 * yy], axis=-1).astype(np.float32)
+    image, disp = warp_to_reference(frame, pts, pts, scheme.segments(pts), sim, box, flow=flow)
+    direct = cv2.remap(
+        frame.astype(np.float32) / 255,
+        xx + flow[..., 0] + shift[0],
+        yy + flow[..., 1] + shift[1],
+        cv2.INTER_CUBIC,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    inner = (slice(8, -8), slice(8, -8))
+    once = np.abs(image - np.clip(direct, 0, 1))[inner]
+    # Resampling the warped image again would blur it: that is what composing avoids.
+    plain, _ = warp_to_reference(frame, pts, pts, scheme.segments(pts), sim, box)
+    twice = cv2.remap(plain, xx + flow[..., 0], yy + flow[..., 1], cv2.INTER_CUBIC)
+    assert once.max() < 4e-3
+    assert np.abs(twice - np.clip(direct, 0, 1))[inner].mean() > 4 * once.mean()
+    # The displacement is the control-point warp's (the expression), without the flow.
+    np.testing.assert_allclose(disp[inner], 0.0, atol=1e-3)
+
+
+def test_align_prototypes_registers_a_shifted_texture_and_keeps_the_features():
+    from facedetail.synthetic import synthetic_clip
+
+    frames, points, _ = synthetic_clip(3, 256, seed=0)
+    scheme = scheme_for(68)
+    neutral = frames[0]
+    # A "prototype" whose skin texture lies 1.5 px right of where its points say: the same
+    # frame, content shifted, points kept.  A third one is the neutral again.
+    moved = np.clip(_shifted(neutral.astype(np.float32), 1.5, 0.0), 0, 255).astype(np.uint8)
+    protos = [neutral, moved, neutral.copy()]
+    pts = np.stack([points[0]] * 3)
+    plain = align_prototypes(protos, pts, scheme)
+    flowed = align_prototypes(protos, pts, scheme, texture="flow")
+    assert plain.texture_flow is None
+    flow = flowed.texture_flow
+    assert not flow[0].any()  # the neutral is the target
+    np.testing.assert_array_equal(flowed.images[0], plain.images[0])
+    np.testing.assert_array_equal(flowed.displacement, plain.displacement)
+    ref = plain.reference
+    shape = plain.images.shape[1:3]
+    weight = texture_weight(shape, scheme, ref)
+    still = weight > 0.99
+    assert still.sum() > 2000
+    np.testing.assert_allclose(np.median(flow[1][still], axis=0), [1.5, 0.0], atol=0.25)
+    y = [rgb_to_ycc(al.images[1])[..., 0] for al in (plain, flowed)]
+    y0 = rgb_to_ycc(plain.images[0])[..., 0]
+    err_before = np.abs(y[0] - y0)[still].mean()
+    err_after = np.abs(y[1] - y0)[still].mean()
+    assert err_after < 0.5 * err_before
+    # The features are where the points say: not moved at all.
+    lips = np.zeros(shape, bool)
+    lips[weight == 0] = True
+    lips &= face_mask(shape, scheme, ref)
+    np.testing.assert_array_equal(flowed.images[1][lips], plain.images[1][lips])
+    with pytest.raises(ValueError, match="texture must be one of"):
+        align_prototypes(protos, pts, scheme, texture="dense")

@@ -45,6 +45,7 @@ Reference = Literal["mean", "neutral"]
 Tone = Literal["match", "equalize", "none"]
 Correlation = Literal["stacked", "x", "y", "mean"]
 Interpolation = Literal["bicubic", "lanczos", "bilinear"]
+Texture = Literal["none", "flow"]
 
 
 @dataclass
@@ -73,6 +74,11 @@ class BuildConfig:
         Resampling kernel for alignment.
     margin : float
         Canvas margin around the face, relative to the face's size.
+    texture : {"none", "flow"}
+        Texture alignment: ``"flow"`` registers every prototype's skin
+        texture onto the neutral's by a small, smooth residual flow that
+        leaves the eyes, brows, lips and moving skin alone, composed into
+        the one resampling (see :func:`facedetail.alignment.residual_flow`).
 
     Examples
     --------
@@ -102,6 +108,7 @@ class BuildConfig:
     warp: tuple[float, float, float] = (2.0, 2.0, 0.5)
     interpolation: Interpolation = "bicubic"
     margin: float = 0.12
+    texture: Texture = "none"
 
     def validate(self) -> None:
         """Refuse every field outside its sane bounds, before any work is done.
@@ -112,10 +119,10 @@ class BuildConfig:
         * ``levels`` (``--levels``), an integer in 1..6: the pyramid needs one
           level, and every level halves the canvas (a 6-level pyramid needs a
           128-pixel canvas already; more levels add nothing but a tiny band).
-        * ``reference``, ``tone``, ``correlation`` (the flags of the same
-          names) and ``interpolation``: one of their :class:`~typing.Literal`
-          values (:data:`Reference`, :data:`Tone`, :data:`Correlation`,
-          :data:`Interpolation`).
+        * ``reference``, ``tone``, ``correlation``, ``texture`` (the flags of
+          the same names) and ``interpolation``: one of their
+          :class:`~typing.Literal` values (:data:`Reference`, :data:`Tone`,
+          :data:`Correlation`, :data:`Texture`, :data:`Interpolation`).
         * ``k1``, ``k2`` (``--k1``, ``--k2``), finite and >= 0: eq 5 is a sum
           of costs; a negative or NaN weight makes it choose nonsense silently.
         * ``max_regions`` (``--max-regions``), an integer in 2..64: one region
@@ -143,6 +150,7 @@ class BuildConfig:
             ("reference", "--reference", Reference),
             ("tone", "--tone", Tone),
             ("correlation", "--correlation", Correlation),
+            ("texture", "--texture", Texture),
             ("interpolation", "interpolation", Interpolation),
         ):
             value = getattr(self, name)
@@ -416,6 +424,7 @@ def build_actor_model(
         warp_params=config.warp,
         interpolation=config.interpolation,
         progress=wrap,
+        texture=config.texture,
     )
     shape = al.images.shape[1:3]
     if min(shape) < max(config.grid, 2 ** (config.levels + 1)):

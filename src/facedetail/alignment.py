@@ -12,6 +12,16 @@ analysis correlates.
 The default reference shape is the mean of the prototypes' pose-normalized
 shapes, not the neutral's: a closed-mouth neutral leaves no room for an open
 mouth's interior, which the warp then squashes into streaks.
+
+*Texture alignment* (the thesis's future work, 6.2) is optional: the control
+points pin the features, but between them the skin's fine texture (pores,
+freckles) of two prototypes may still lie a pixel or two apart, and the
+detail chosen from different prototypes then jumps.  A dense optical flow
+(OpenCV's DIS) from the aligned neutral to each aligned prototype, kept only
+where it is consistent forwards and backwards, strongly smoothed, limited in
+magnitude and faded out over the parts of the face whose motion *is* the
+expression (eyes, brows, lips, and any skin the expression moves), is
+composed into the prototype's one resampling map.
 """
 
 from __future__ import annotations
@@ -27,20 +37,25 @@ from ._beier_neely import field_map
 from .landmarks import PointScheme
 
 __all__ = [
+    "TEXTURE_METHODS",
     "TONE_METHODS",
     "Alignment",
+    "TextureFlow",
     "align_prototypes",
     "apply_affine",
     "face_mask",
     "fit_similarity",
     "normalize_tone",
+    "residual_flow",
     "rgb_to_ycc",
     "skin_mask",
+    "texture_weight",
     "warp_to_reference",
     "ycc_to_rgb",
 ]
 
 TONE_METHODS = ("match", "equalize", "none")
+TEXTURE_METHODS = ("none", "flow")
 _INTERPOLATION = {
     "bicubic": cv2.INTER_CUBIC,
     "lanczos": cv2.INTER_LANCZOS4,
@@ -175,6 +190,211 @@ def normalize_tone(
     return out
 
 
+@dataclass(frozen=True)
+class TextureFlow:
+    """Regularization of the residual texture flow (lengths relative to the face's size).
+
+    The face's size is the square root of the reference face mask's area
+    (about 250 px on a 480 px frame of a head and shoulders), so the same
+    settings mean the same on any resolution.
+
+    Attributes
+    ----------
+    smooth : float
+        Gaussian σ of the normalized convolution that smooths the flow.  A
+        wide σ leaves only the slowly varying part (the misplacement of a
+        patch of skin by the sparse control points); it cannot follow a
+        wrinkle or a fold, so it cannot draw one.
+    max_shift : float
+        Largest flow magnitude: the flow corrects residual misalignment,
+        it never moves skin far.
+    margin : float
+        Distance from the eyes, brows, lips and the face outline over which
+        the flow fades in (zero on them): their motion is the expression.
+    motion : float
+        Expression motion (the control-point warp's displacement against the
+        neutral's, per pixel) at and above which the flow is off, fading in
+        below: skin that moves with the expression also deforms in ways the
+        points do not pin (a cheek raised by a smile), and registering it
+        onto the neutral would undo that.
+    consistency : float
+        Largest disagreement (px) between the forward flow and the backward
+        flow at its end point for a pixel to count: elsewhere (wrinkles that
+        one image lacks, shadows) brightness constancy fails.
+    detail : float
+        Gaussian σ (px) of the low part removed before the flow is measured:
+        registration follows the fine texture, not shading or exposure.
+
+    Examples
+    --------
+    >>> TextureFlow().max_shift
+    0.016
+    """
+
+    smooth: float = 0.04
+    max_shift: float = 0.016
+    margin: float = 0.06
+    motion: float = 0.04
+    consistency: float = 0.5
+    detail: float = 4.0
+
+
+def face_size(mask: np.ndarray) -> float:
+    """Square root of a mask's area (px): the length texture settings are relative to."""
+    return float(np.sqrt(max(int(np.count_nonzero(mask)), 1)))
+
+
+def _smoothstep(t: np.ndarray) -> np.ndarray:
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def texture_weight(
+    shape: tuple[int, int],
+    scheme: PointScheme,
+    reference: np.ndarray,
+    motion: np.ndarray | None = None,
+    settings: TextureFlow | None = None,
+) -> np.ndarray:
+    """Where the residual texture flow may act, 0..1 (1: skin the expression leaves alone).
+
+    Parameters
+    ----------
+    shape : tuple of int
+        ``(height, width)`` of the canvas.
+    scheme : PointScheme
+    reference : ndarray, shape (P, 2)
+        The reference shape (extended points, canvas coordinates).
+    motion : ndarray, shape (H, W), optional
+        Magnitude (px) of the expression motion of every pixel: the
+        prototype's warp displacement minus the neutral's.
+    settings : TextureFlow, optional
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32
+        0 on and around the eyes, brows and lips (their motion is the
+        expression), at the face outline (background lies beyond it) and
+        where ``motion`` reaches ``settings.motion``; rising smoothly to 1
+        on still skin.
+
+    Examples
+    --------
+    >>> from facedetail.landmarks import scheme_for
+    >>> pts = np.array([[10, 10], [50, 10], [50, 50], [10, 50.0]])
+    >>> w = texture_weight((60, 60), scheme_for(4), pts)
+    >>> float(w[30, 30]) > 0.9, float(w[2, 2])
+    (True, 0.0)
+    """
+    settings = settings or TextureFlow()
+    face = face_mask(shape, scheme, reference)
+    size = face_size(face)
+    features = np.zeros(shape, np.uint8)
+    groups = scheme.groups
+    for poly in scheme.inner_features(reference):
+        cv2.fillPoly(features, [np.round(poly * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+    for name in ("outer_lips", "right_eye", "left_eye"):
+        if name in groups:
+            poly = np.round(reference[list(groups[name])] * 16).astype(np.int32)
+            cv2.fillPoly(features, [poly], 1, cv2.LINE_8, 4)
+    for name in ("right_brow", "left_brow"):
+        if name in groups:
+            line = np.round(reference[list(groups[name])] * 16).astype(np.int32)
+            cv2.polylines(features, [line], False, 1, 2, cv2.LINE_8, 4)
+    inside = cv2.distanceTransform(face.astype(np.uint8), cv2.DIST_L2, 5)
+    away = cv2.distanceTransform((features == 0).astype(np.uint8), cv2.DIST_L2, 5)
+    ramp = max(settings.margin * size, 1.0)
+    weight = _smoothstep(np.minimum(inside, away) / ramp)
+    if motion is not None:
+        weight = weight * _smoothstep(1.0 - np.asarray(motion) / max(settings.motion * size, 1e-6))
+    return weight.astype(np.float32)
+
+
+def _detail_image(luma: np.ndarray, sigma: float, gain: float) -> np.ndarray:
+    """The fine part of a luminance image as uint8 (128 is zero), for DIS."""
+    luma = np.asarray(luma, dtype=np.float32)
+    fine = luma - cv2.GaussianBlur(luma, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+    return np.clip(128.0 + gain * fine, 0, 255).astype(np.uint8)
+
+
+def _dis() -> cv2.DISOpticalFlow:
+    return cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+
+
+def residual_flow(
+    moving: np.ndarray,
+    fixed: np.ndarray,
+    weight: np.ndarray,
+    settings: TextureFlow | None = None,
+    size: float | None = None,
+) -> np.ndarray:
+    """Small, smooth flow ``f`` with ``moving(x + f(x)) ≈ fixed(x)`` where ``weight`` allows.
+
+    DIS optical flow (OpenCV) is measured both ways on the fine part of the
+    luminance; pixels where the two disagree by more than
+    ``settings.consistency`` px are dropped, the rest smoothed by a
+    normalized Gaussian convolution (σ = ``settings.smooth`` of the face's
+    size) weighted by ``weight``, multiplied by ``weight`` and limited to
+    ``settings.max_shift`` of the face's size.
+
+    Parameters
+    ----------
+    moving, fixed : ndarray, shape (H, W)
+        Luminance (0..1) of the aligned prototype and of the aligned neutral.
+    weight : ndarray, shape (H, W)
+        Where the flow may act (:func:`texture_weight`).
+    settings : TextureFlow, optional
+    size : float, optional
+        The face's size in px (default: :func:`face_size` of ``weight > 0``).
+
+    Returns
+    -------
+    ndarray, shape (H, W, 2), float32
+        ``(dx, dy)`` per pixel; exactly 0 where ``weight`` is 0.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> fixed = cv2.GaussianBlur(rng.random((96, 96)).astype(np.float32), (0, 0), 1.5)
+    >>> moving = np.roll(fixed, 1, axis=1)  # the texture lies 1 px to the right
+    >>> flow = residual_flow(moving, fixed, np.ones((96, 96), np.float32))
+    >>> round(float(np.median(flow[20:-20, 20:-20, 0])), 1)
+    1.0
+    """
+    settings = settings or TextureFlow()
+    weight = np.asarray(weight, dtype=np.float32)
+    size = face_size(weight > 0) if size is None else size
+    shape = weight.shape
+    out = np.zeros((*shape, 2), np.float32)
+    if not (weight > 0).any():
+        return out
+    fixed = np.asarray(fixed, dtype=np.float32)
+    moving = np.asarray(moving, dtype=np.float32)
+    fine = fixed - cv2.GaussianBlur(fixed, (0, 0), settings.detail)
+    spread = float(np.std(fine[weight > 0])) or 1.0
+    gain = 40.0 / spread  # about ±3 σ of the detail over the uint8 range
+    a = _detail_image(fixed, settings.detail, gain)
+    b = _detail_image(moving, settings.detail, gain)
+    dis = _dis()
+    forward = dis.calc(a, b, None)
+    backward = dis.calc(b, a, None)
+    grid = np.stack(np.meshgrid(np.arange(shape[1]), np.arange(shape[0])), axis=-1)
+    ends = (grid + forward).astype(np.float32)
+    back = cv2.remap(backward, ends[..., 0], ends[..., 1], cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
+    consistent = np.linalg.norm(forward + back, axis=-1) <= settings.consistency
+    confidence = weight * consistent
+    sigma = max(settings.smooth * size, 0.5)
+    den = cv2.GaussianBlur(confidence, (0, 0), sigma)
+    num = cv2.GaussianBlur(forward * confidence[..., None], (0, 0), sigma)
+    smooth = np.where(den[..., None] > 1e-4, num / np.maximum(den, 1e-4)[..., None], 0.0)
+    flow = smooth * weight[..., None]
+    limit = settings.max_shift * size
+    norm = np.linalg.norm(flow, axis=-1, keepdims=True)
+    flow = flow * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
+    out[:] = flow
+    return out
+
+
 @dataclass
 class Alignment:
     """Prototypes aligned onto the reference geometry.
@@ -194,7 +414,13 @@ class Alignment:
     images : ndarray, shape (n, H, W, 3), float32
         Aligned prototypes (RGB, 0..1) before tone normalization.
     displacement : ndarray, shape (n, H, W, 2), float32
-        Source minus destination position (pose removed) of every canvas pixel.
+        Source minus destination position (pose removed) of every canvas
+        pixel under the control-point warp alone: the expression's motion,
+        which the region analysis correlates (the texture flow is, by
+        construction, not expression).
+    texture_flow : ndarray, shape (n, H, W, 2), float32, or None
+        The residual texture flow composed into each prototype's map (zero
+        for the neutral); None without texture alignment.
     """
 
     box: tuple[int, int, int, int]
@@ -204,6 +430,7 @@ class Alignment:
     segments: np.ndarray
     images: np.ndarray
     displacement: np.ndarray
+    texture_flow: np.ndarray | None = None
 
 
 def _fast_side(start: int, size: int, limit: int) -> tuple[int, int]:
@@ -264,6 +491,7 @@ def warp_to_reference(
     box: tuple[int, int, int, int],
     warp_params: tuple[float, float, float] = (2.0, 2.0, 0.5),
     interpolation: str = "bicubic",
+    flow: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Warp one frame onto the reference shape, pose removal and field warp in one resampling.
 
@@ -281,13 +509,30 @@ def warp_to_reference(
         The canvas in the neutral frame.
     warp_params, interpolation
         As in :func:`align_prototypes`.
+    flow : ndarray, shape (h, w, 2), optional
+        A residual flow on the canvas (:func:`residual_flow`): the output at
+        ``x`` is what the plain warp gives at ``x + flow(x)``.  It is
+        composed into the map (the smooth map is interpolated, bilinearly),
+        so the frame is still resampled once.
 
     Returns
     -------
     image : ndarray, shape (h, w, 3), float32
         The warped frame, RGB 0..1.
     displacement : ndarray, shape (h, w, 2), float32
-        Source minus destination position of every canvas pixel, pose removed.
+        Source minus destination position of every canvas pixel, pose
+        removed, under the control-point warp (without ``flow``).
+
+    Examples
+    --------
+    >>> from facedetail.landmarks import scheme_for
+    >>> frame = np.zeros((40, 40, 3), np.uint8)
+    >>> pts = np.array([[10, 10], [30, 10], [30, 30], [10, 30.0]])
+    >>> sim = fit_similarity(pts, pts)
+    >>> image, disp = warp_to_reference(frame, pts, pts, scheme_for(4).segments(pts), sim,
+    ...                                 (0, 0, 40, 40))
+    >>> image.shape, float(abs(disp).max()) < 1e-3
+    ((40, 40, 3), True)
     """
     shape = (box[3], box[2])
     border = border_lines(shape)
@@ -298,6 +543,12 @@ def warp_to_reference(
         *warp_params,
     )
     grid = np.stack(np.meshgrid(np.arange(shape[1]), np.arange(shape[0])), axis=-1)
+    displacement = (src_map - grid).astype(np.float32)
+    if flow is not None:
+        at = (grid + np.asarray(flow, dtype=np.float32)).astype(np.float32)
+        src_map = cv2.remap(
+            src_map, at[..., 0], at[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
     offset = np.array(box[:2], dtype=np.float64)
     frame_map = apply_affine(invert_affine(similarity), src_map + offset).astype(np.float32)
     source = np.asarray(frame, dtype=np.float32) / 255.0
@@ -308,7 +559,7 @@ def warp_to_reference(
         _INTERPOLATION[interpolation],
         borderMode=cv2.BORDER_REPLICATE,
     )
-    return np.clip(warped, 0.0, 1.0), (src_map - grid).astype(np.float32)
+    return np.clip(warped, 0.0, 1.0), displacement
 
 
 def align_prototypes(
@@ -321,6 +572,8 @@ def align_prototypes(
     warp_params: tuple[float, float, float] = (2.0, 2.0, 0.5),
     interpolation: str = "bicubic",
     progress: Callable[[Iterable, str], Iterable] | None = None,
+    texture: str = "none",
+    texture_settings: TextureFlow | None = None,
 ) -> Alignment:
     """Align prototype frames onto one reference geometry.
 
@@ -344,10 +597,23 @@ def align_prototypes(
         Resampling kernel.
     progress : callable, optional
         ``progress(iterable, description)`` wrapping the per-prototype loop.
+    texture : {"none", "flow"}
+        ``"flow"`` registers every prototype's skin texture onto the aligned
+        neutral's by a residual flow (:func:`residual_flow`, limited by
+        :func:`texture_weight`), composed into its one resampling map.
+    texture_settings : TextureFlow, optional
+        The flow's regularization.
 
     Returns
     -------
     Alignment
+
+    Examples
+    --------
+    >>> from facedetail.synthetic import synthetic_clip  # doctest: +SKIP
+    >>> al = align_prototypes(frames, points, scheme_for(68), texture="flow")  # doctest: +SKIP
+    >>> al.texture_flow.shape == (*al.images.shape[:3], 2)  # doctest: +SKIP
+    True
     """
     if reference not in ("mean", "neutral"):
         raise ValueError(f"reference must be 'mean' or 'neutral', got {reference!r}")
@@ -355,6 +621,8 @@ def align_prototypes(
         raise ValueError(
             f"interpolation must be one of {', '.join(_INTERPOLATION)}, got {interpolation!r}"
         )
+    if texture not in TEXTURE_METHODS:
+        raise ValueError(f"texture must be one of {', '.join(TEXTURE_METHODS)}, got {texture!r}")
     n = len(frames)
     frame_shape = frames[0].shape[:2]
     ext = scheme.extend(points)
@@ -369,11 +637,29 @@ def align_prototypes(
     segments = scheme.segments(ref)
     images = np.empty((n, *shape, 3), dtype=np.float32)
     displacement = np.empty((n, *shape, 2), dtype=np.float32)
-    loop = range(n) if progress is None else progress(range(n), "align")
-    for i in loop:
-        images[i], displacement[i] = warp_to_reference(
-            frames[i], canvas_pts[i], ref, segments, sims[i], box, warp_params, interpolation
+    flows = np.zeros((n, *shape, 2), np.float32) if texture == "flow" else None
+
+    def warp(i: int, flow: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        return warp_to_reference(
+            frames[i], canvas_pts[i], ref, segments, sims[i], box, warp_params, interpolation, flow
         )
+
+    order = [neutral, *(i for i in range(n) if i != neutral)]  # the neutral first: the target
+    loop = order if progress is None else progress(order, "align")
+    fixed = None
+    size = face_size(face_mask(shape, scheme, ref))
+    for i in loop:
+        images[i], displacement[i] = warp(i)
+        if flows is None:
+            continue
+        if i == neutral:
+            fixed = rgb_to_ycc(images[i])[..., 0]
+            continue
+        motion = np.linalg.norm(displacement[i] - displacement[neutral], axis=-1)
+        weight = texture_weight(shape, scheme, ref, motion, texture_settings)
+        moving = rgb_to_ycc(images[i])[..., 0]
+        flows[i] = residual_flow(moving, fixed, weight, texture_settings, size)
+        images[i], _ = warp(i, flows[i])  # the one resampling, from the frame itself
     return Alignment(
         box=box,
         similarities=sims,
@@ -382,4 +668,5 @@ def align_prototypes(
         segments=segments,
         images=images,
         displacement=displacement,
+        texture_flow=flows,
     )

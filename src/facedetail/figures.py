@@ -29,6 +29,11 @@ __all__ = [
     "reference_picture",
     "regions_figure",
     "selection_figure",
+    "skin_patches",
+    "texture_figures",
+    "texture_flip_figure",
+    "texture_flip_gif",
+    "texture_flow_figure",
     "write_inspection",
 ]
 
@@ -241,10 +246,23 @@ def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
     return path
 
 
+def _save_bytes(data: bytes, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return path
+
+
 def write_inspection(
-    model: ActorModel, out_dir: str | os.PathLike, extra: dict[str, Figure] | None = None
+    model: ActorModel,
+    out_dir: str | os.PathLike,
+    extra: dict[str, Figure | bytes] | None = None,
 ) -> list[Path]:
-    """Write every inspection picture into ``out_dir``; returns the paths written."""
+    """Write every inspection picture into ``out_dir``; returns the paths written.
+
+    ``extra`` adds figures (saved as PNG) or finished files (bytes, such as
+    an animated GIF) under the names given.
+    """
     out_dir = Path(out_dir)
     figures = {
         "prototypes.png": prototypes_figure(model),
@@ -255,7 +273,12 @@ def write_inspection(
         "region_count.png": selection_figure(model),
         **(extra or {}),
     }
-    return [save_figure(fig, out_dir / name) for name, fig in figures.items()]
+    return [
+        _save_bytes(fig, out_dir / name)
+        if isinstance(fig, bytes)
+        else save_figure(fig, out_dir / name)
+        for name, fig in figures.items()
+    ]
 
 
 def reference_picture(model: ActorModel) -> Figure | None:
@@ -297,3 +320,318 @@ def reference_picture(model: ActorModel) -> Figure | None:
         model.config.interpolation,
     )
     return reference_figure(model, image, index)
+
+
+# ------------------------------------------------------------------ texture alignment
+def skin_patches(
+    scheme, reference: np.ndarray, size: float
+) -> dict[str, list[tuple[int, int, int]]]:
+    """Square patches ``(x centre, y centre, side)`` on the forehead and the cheeks.
+
+    Placed from the reference shape: for ``dlib68`` the forehead patches lie
+    halfway between the brows and the forehead arc (above the inner brows
+    and between them), a cheek patch at the centroid of the lower outer eye
+    corner, the nostril and the jaw; for other schemes at fixed fractions of
+    the face outline's box.  Their side is 12 % of the face's size
+    (:func:`facedetail.alignment.face_size`).  These are skin that mouth and
+    eye expressions leave almost still: where residual texture misalignment
+    is measured and shown.
+
+    Examples
+    --------
+    >>> from facedetail.landmarks import scheme_for
+    >>> pts = np.array([[0, 0], [100, 0], [100, 120], [0, 120.0]])
+    >>> sorted(skin_patches(scheme_for(4), pts, 100.0))
+    ['cheek', 'forehead']
+    """
+    side = max(4, round(0.12 * size) // 2 * 2)
+    ref = np.asarray(reference, dtype=np.float64)
+    if scheme.name == "dlib68":
+        brow = ref[17:27]
+        arc = ref[scheme.n_points :]
+        y = 0.5 * (brow[:, 1].mean() + arc[len(arc) // 2 - 1 : len(arc) // 2 + 2, 1].mean())
+        forehead = [(int(x), int(y), side) for x in np.linspace(ref[19, 0], ref[24, 0], 3)]
+        cheeks = []
+        for eye, nose, jaw in ((41, 31, 3), (46, 35, 13)):
+            c = (ref[eye] + ref[nose] + ref[jaw]) / 3
+            cheeks.append((int(c[0]), int(c[1]), side))
+        return {"forehead": forehead, "cheek": cheeks}
+    outline = scheme.outline(ref)
+    (x0, y0), (x1, y1) = outline.min(axis=0), outline.max(axis=0)
+    w, h = x1 - x0, y1 - y0
+    return {
+        "forehead": [(int(x0 + f * w), int(y0 + 0.2 * h), side) for f in (0.35, 0.5, 0.65)],
+        "cheek": [(int(x0 + f * w), int(y0 + 0.6 * h), side) for f in (0.25, 0.75)],
+    }
+
+
+def _patch(img: np.ndarray, patch: tuple[int, int, int]) -> np.ndarray:
+    x, y, s = patch
+    h, w = img.shape[:2]
+    x0, y0 = min(max(x - s // 2, 0), max(w - s, 0)), min(max(y - s // 2, 0), max(h - s, 0))
+    return img[y0 : y0 + s, x0 : x0 + s]
+
+
+def flow_colours(flow: np.ndarray, limit: float) -> np.ndarray:
+    """RGB of a flow field: hue is the direction, brightness the magnitude (``limit`` is white).
+
+    Examples
+    --------
+    >>> rgb = flow_colours(np.zeros((2, 2, 2)), 1.0)
+    >>> rgb.shape, float(rgb.max())
+    ((2, 2, 3), 0.0)
+    """
+    from matplotlib.colors import hsv_to_rgb
+
+    flow = np.asarray(flow, dtype=np.float64)
+    mag = np.linalg.norm(flow, axis=-1)
+    hue = (np.arctan2(flow[..., 1], flow[..., 0]) / (2 * np.pi)) % 1.0
+    value = np.clip(mag / max(limit, 1e-9), 0, 1)
+    return hsv_to_rgb(np.stack([hue, np.ones_like(hue), value], axis=-1))
+
+
+def texture_flow_figure(
+    model: ActorModel, flows: np.ndarray, applied: bool, limit: float | None = None
+) -> Figure:
+    """The residual texture flow of every prototype, colour-coded, over the face.
+
+    Hue is the direction the texture is fetched from, brightness the
+    magnitude (white at ``limit`` px, default the largest magnitude); each
+    title gives the median magnitude inside the face and the maximum.
+    """
+    n = len(flows)
+    mag = np.linalg.norm(flows, axis=-1)
+    face = model.face_mask
+    limit = float(mag.max()) if limit is None else limit
+    limit = max(limit, 1e-3)
+    cols = min(n, 6)
+    rows = int(np.ceil(n / cols)) + 1
+    h, w = model.canvas_shape
+    fig, axes = _subplots(rows, cols, figsize=(2.2 * cols, 2.2 * rows * h / w + 0.5), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    grey = model.images[0, ..., 0]
+    for i in range(n):
+        ax = axes.ravel()[i]
+        rgb = flow_colours(flows[i], limit)
+        shown = 0.35 * np.clip(grey, 0, 1)[..., None] + 0.65 * rgb * face[..., None]
+        ax.imshow(np.clip(shown, 0, 1))
+        step = max(4, min(h, w) // 24)
+        ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+        keep = face[ys, xs] & (mag[i][ys, xs] > 0.05 * limit)
+        if keep.any():
+            f = flows[i][ys, xs][keep]
+            ax.quiver(
+                xs[keep],
+                ys[keep],
+                f[:, 0],
+                f[:, 1],
+                color="white",
+                angles="xy",
+                scale_units="xy",
+                scale=limit / step,
+                width=0.004,
+            )
+        med = float(np.median(mag[i][face]))
+        ax.set_title(
+            f"{'neutral: ' if i == 0 else ''}{model.prototype_names[i]}\n"
+            f"median {med:.2f}, max {float(mag[i].max()):.2f} px",
+            fontsize=7,
+        )
+    # The colour wheel: what direction each hue means.
+    ax = axes[-1, 0]
+    yy, xx = np.mgrid[-1:1:101j, -1:1:101j]
+    wheel = flow_colours(np.stack([xx, yy], axis=-1) * limit, limit)
+    wheel[np.hypot(xx, yy) > 1] = 1.0
+    ax.imshow(wheel, extent=(-limit, limit, limit, -limit))
+    ax.axis("on")
+    ax.set_title(f"colour key (white = {limit:.2f} px)", fontsize=7)
+    ax.tick_params(labelsize=6)
+    state = "applied in this model" if applied else "NOT applied: the model was built without it"
+    fig.suptitle(
+        "residual texture flow onto the neutral (arrows: where each pixel's texture is fetched "
+        f"from, x{step / limit:.0f}); {state}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    return fig
+
+
+def _anaglyph(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a`` in red, ``b`` in green and blue: where they agree it is grey."""
+    return np.stack([a, b, b], axis=-1)
+
+
+def _display(patch: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    return np.clip((patch - lo) / max(hi - lo, 1e-6), 0, 1)
+
+
+def texture_flip_figure(
+    neutral: np.ndarray,
+    before: np.ndarray,
+    after: np.ndarray,
+    patches: dict[str, list[tuple[int, int, int]]],
+    name: str,
+) -> Figure:
+    """Forehead and cheek patches of a prototype against the neutral, before and after.
+
+    Columns: the neutral, the prototype before texture alignment, after it,
+    and the neutral (red) over the prototype (cyan) before and after, in
+    which misaligned texture shows as coloured fringes and aligned texture
+    as grey.  Luminance, each row's contrast stretched over the neutral's
+    patch (1st to 99th percentile).
+    """
+    rows = [(g, p[0 if g == "cheek" else len(p) // 2]) for g, p in patches.items()]
+    fig, axes = _subplots(len(rows), 5, figsize=(12, 2.7 * len(rows)), squeeze=False)
+    for r, (group, patch) in enumerate(rows):
+        n, b, a = (_patch(img, patch) for img in (neutral, before, after))
+        lo, hi = np.percentile(n, [1, 99])
+        n, b, a = (_display(x, lo, hi) for x in (n, b, a))
+        shown = [
+            (n, "neutral"),
+            (b, f"{name}: before"),
+            (a, f"{name}: after"),
+            (_anaglyph(n, b), "neutral red / before cyan"),
+            (_anaglyph(n, a), "neutral red / after cyan"),
+        ]
+        for c, (img, title) in enumerate(shown):
+            ax = axes[r, c]
+            ax.imshow(img, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+            diff = float(np.sqrt(np.mean((img - n) ** 2))) if c in (1, 2) else None
+            ax.set_title(
+                f"{group}: {title}" + (f"\nRMS vs neutral {diff:.3f}" if diff is not None else ""),
+                fontsize=8,
+            )
+            ax.axis("off")
+    fig.suptitle(
+        "texture alignment: a prototype flipped against the neutral (patches at the same "
+        "reference-geometry position)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    return fig
+
+
+def texture_flip_gif(
+    neutral: np.ndarray,
+    before: np.ndarray,
+    after: np.ndarray,
+    patch: tuple[int, int, int],
+    zoom: int = 4,
+) -> bytes:
+    """An animated GIF flipping neutral and prototype: left before, right after alignment.
+
+    Two frames, 0.6 s each, looping: frame 1 shows the neutral on both
+    sides, frame 2 the prototype (before texture alignment on the left,
+    after it on the right).  Texture that stands still in the flip is aligned.
+    """
+    import cv2
+    import imageio.v3 as iio
+
+    n, b, a = (_patch(img, patch) for img in (neutral, before, after))
+    lo, hi = np.percentile(n, [1, 99])
+    n, b, a = (
+        cv2.resize(
+            (_display(x, lo, hi) * 255).astype(np.uint8),
+            None,
+            fx=zoom,
+            fy=zoom,
+            interpolation=cv2.INTER_NEAREST,
+        )
+        for x in (n, b, a)
+    )
+    gap = np.full((n.shape[0], 6), 255, np.uint8)
+
+    def label(img: np.ndarray, text: str) -> np.ndarray:
+        img = img.copy()
+        cv2.putText(img, text, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, 0, 3, cv2.LINE_AA)
+        cv2.putText(img, text, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, 255, 1, cv2.LINE_AA)
+        return img
+
+    frames = [
+        np.concatenate([label(n, "neutral"), gap, label(n, "neutral")], axis=1),
+        np.concatenate([label(b, "before"), gap, label(a, "after")], axis=1),
+    ]
+    return iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=600, loop=0)
+
+
+def _source_frames(model: ActorModel) -> list[np.ndarray] | None:
+    """The prototypes' frames read again from the model's source, or None if it changed."""
+    from .errors import InputError
+    from .io import open_source
+
+    try:
+        source = open_source(model.source)
+    except InputError:
+        return None
+    if source.size != tuple(model.frame_size):
+        return None
+    if max(model.prototype_frames) >= len(source):
+        return None
+    frames = source.read(list(model.prototype_frames))
+    if not np.array_equal(frames[0], model.neutral_frame):
+        return None
+    return frames
+
+
+def texture_figures(model: ActorModel) -> dict[str, Figure | bytes] | None:
+    """``texture_flow.png``, ``texture_flip.png`` and the flip GIFs, or None without the source.
+
+    The prototypes are aligned again from the source clip, with the
+    texture flow (whatever the model was built with): the flow of each
+    prototype, and the prototype whose flow is largest on the forehead and
+    cheek patches flipped against the neutral before and after.
+    """
+    from .alignment import (
+        align_prototypes,
+        face_size,
+        normalize_tone,
+        rgb_to_ycc,
+        warp_to_reference,
+    )
+
+    frames = _source_frames(model)
+    if frames is None:
+        return None
+    cfg = model.config
+    al = align_prototypes(
+        frames,
+        model.points,
+        model.scheme,
+        reference=cfg.reference,
+        margin=cfg.margin,
+        warp_params=cfg.warp,
+        interpolation=cfg.interpolation,
+        texture="flow",
+    )
+    if al.box != tuple(model.box):
+        return None
+    flows = al.texture_flow
+    patches = skin_patches(model.scheme, model.reference, face_size(model.face_mask))
+    mag = np.linalg.norm(flows, axis=-1)
+    on_patches = [
+        np.mean([_patch(m, p).mean() for ps in patches.values() for p in ps]) for m in mag
+    ]
+    index = int(np.argmax(on_patches))
+    before, _ = warp_to_reference(
+        frames[index],
+        al.points[index],
+        al.reference,
+        al.segments,
+        al.similarities[index],
+        al.box,
+        cfg.warp,
+        cfg.interpolation,
+    )
+    luma = np.stack([rgb_to_ycc(x)[..., 0] for x in (al.images[0], before, al.images[index])])
+    luma = normalize_tone(luma, model.skin_mask, "match")  # the flip shows texture, not exposure
+    name = model.prototype_names[index]
+    out: dict[str, Figure | bytes] = {
+        "texture_flow.png": texture_flow_figure(model, flows, cfg.texture == "flow"),
+        "texture_flip.png": texture_flip_figure(*luma, patches, name),
+    }
+    for group, ps in patches.items():
+        out[f"texture_flip_{group}.gif"] = texture_flip_gif(
+            *luma, ps[0 if group == "cheek" else len(ps) // 2]
+        )
+    return out

@@ -434,8 +434,14 @@ def _check_meta(name: str, meta: dict) -> _Meta:
     return _Meta(config, scheme, n, frame_size, box)
 
 
+#: Config fields added after format version 1 was first written, with the value a file
+#: written before them means (``texture``: no texture alignment was done).
+_LATER_CONFIG = {"texture": "none"}
+
+
 def _check_config(name: str, cfg: dict) -> BuildConfig:
     expected = [f.name for f in fields(BuildConfig)]
+    cfg = {**{k: v for k, v in _LATER_CONFIG.items() if k not in cfg}, **cfg}
     missing = [k for k in expected if k not in cfg]
     unknown = sorted(set(cfg) - set(expected))
     if missing or unknown:

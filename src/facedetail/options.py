@@ -135,6 +135,12 @@ def _build_rows():
             {"choices": ("match", "equalize", "none"), "default": d["tone"]},
         ),
         (
+            "--texture",
+            "texture alignment: register each prototype's skin texture onto the neutral's by "
+            "a small smooth flow (flow) or not (none)",
+            {"choices": ("none", "flow"), "default": d["texture"]},
+        ),
+        (
             "--correlation",
             "how 2-D tile motion is correlated",
             {"choices": ("stacked", "x", "y", "mean"), "default": d["correlation"]},
