@@ -159,7 +159,7 @@ def test_a_flow_is_composed_into_the_one_resampling():
     frame = _textured_frame((90, 100))
     scheme = scheme_for(12)
     pts = np.random.default_rng(4).uniform(25, 65, (12, 2))
-    shift = np.array([0.5, 0.25], np.float32)  # the head sits half a pixel off: every sample is between
+    shift = np.array([0.5, 0.25], np.float32)  # half a pixel off: samples fall between
     sim = fit_similarity(pts + shift, pts)
     box = (0, 0, 100, 90)
     yy, xx = np.mgrid[0:90, 0:100].astype(np.float32)
