@@ -6,8 +6,9 @@ prototypes as ``build`` does, align them with ``texture="none"`` and with
 geometry (placed from the reference shape's landmarks):
 
 * ``dis``: |DIS optical flow| from the aligned neutral to each aligned
-  prototype (a fresh DIS, preset FINE, on the plain luminance: not the
-  estimator the alignment uses), pooled over the tiles' pixels, median and p90;
+  prototype (a fresh DIS at full resolution with stride 2, on the plain
+  luminance rather than its fine part: not quite the estimator the alignment
+  uses), pooled over the tiles' pixels, median and p90;
 * ``phase``: the shift of each tile found by phase correlation
   (:func:`cv2.phaseCorrelate`, Hann window, on the luminance's fine part): an
   estimator independent of DIS, median and p90 over tiles and prototypes;
@@ -80,7 +81,9 @@ def _stats(values) -> dict[str, float]:
 
 def misalignment(luma: np.ndarray, tile_sets: dict, still: dict) -> dict:
     """Residual misalignment of every prototype against the neutral (index 0) on the tiles."""
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FINE)
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    dis.setFinestScale(0)  # full resolution, denser patches than the alignment's estimator
+    dis.setPatchStride(2)
     u8 = np.clip(luma * 255, 0, 255).astype(np.uint8)
     fine = [_fine(y * 255) for y in luma]
     out = {}

@@ -77,3 +77,37 @@ def test_frames_by_index_or_name():
     assert resolve_frame(source, "b.png") == 1 and resolve_frame(source, 2) == 2
     with pytest.raises(InputError, match="frame -1 is out of range"):
         resolve_frame(source, "-1")
+
+
+def test_texture_option_is_validated():
+    from facedetail.actor import BuildConfig
+
+    BuildConfig(texture="flow").validate()
+    with pytest.raises(InputError, match=r"--texture must be one of none, flow, got 'dense'"):
+        BuildConfig(texture="dense").validate()
+
+
+def test_texture_alignment_changes_the_texture_not_the_motion_analysis():
+    """The flow moves skin texture only: regions come from the expression (the points)."""
+    from facedetail.actor import BuildConfig, build_actor_model
+
+    frames, points, _ = synthetic_clip(16, 128, seed=0)
+    idx = list(range(0, 16, 2))
+    models = {
+        t: build_actor_model(
+            [frames[i] for i in idx],
+            points[idx],
+            scheme_for(68),
+            BuildConfig(grid=16, levels=2, max_regions=4, texture=t),
+        )
+        for t in ("none", "flow")
+    }
+    plain, flowed = models["none"], models["flow"]
+    assert flowed.config.texture == "flow"
+    np.testing.assert_array_equal(flowed.tile_motion, plain.tile_motion)
+    np.testing.assert_array_equal(flowed.regions, plain.regions)
+    np.testing.assert_array_equal(flowed.images[0], plain.images[0])  # the neutral is the target
+    changed = np.abs(flowed.images[1:] - plain.images[1:]).max(axis=(0, -1))
+    assert changed.max() > 0  # some skin was registered
+    lips = np.round(plain.reference[48:68]).astype(int)
+    assert np.all(changed[lips[:, 1], lips[:, 0]] == 0)  # the lips were not touched

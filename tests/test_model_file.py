@@ -288,6 +288,8 @@ def _set(key, value):
         (lambda m: m["config"].update(levels=3), r"sigma has shape .* \(high bands"),
         (lambda m: m["config"].pop("warp"), r"meta config has no 'warp'"),
         (lambda m: m["config"].update(speed=3), r"meta config has an unknown field 'speed'"),
+        (lambda m: m["config"].update(texture="dense"), r"meta config: --texture must be one of"),
+        (lambda m: m["config"].update(texture=1), r"meta config: --texture must be one of"),
         (_set("surprise", 1), r"meta has an unexpected field 'surprise'"),
         (_set("format", "other"), r"not a facedetail actor model"),
         (_set("format_version", "1"), r"model format version '1', this facedetail"),
@@ -404,3 +406,17 @@ def test_a_markers_model_with_repeated_stable_points_loads(tmp_path):
     back = load_model(tmp_path / "markers.fdm")
     assert back.scheme == scheme and back.scheme.name == "markers"
     np.testing.assert_array_equal(back.segments, model.segments)
+
+
+def test_a_model_from_before_texture_alignment_loads_as_none(tiny_file, tmp_path):
+    """Files written before the ``texture`` option had no texture alignment."""
+    path = _mutant(tiny_file, tmp_path, meta=lambda m: m["config"].pop("texture"))
+    assert load_model(path).config.texture == "none"
+
+
+def test_the_texture_option_round_trips(tiny_file, tmp_path):
+    path = _mutant(tiny_file, tmp_path, meta=lambda m: m["config"].update(texture="flow"))
+    model = load_model(path)
+    assert model.config.texture == "flow"
+    save_model(model, tmp_path / "again.fdm")
+    assert load_model(tmp_path / "again.fdm").config.texture == "flow"
