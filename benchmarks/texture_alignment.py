@@ -13,7 +13,8 @@ geometry (placed from the reference shape's landmarks):
   (:func:`cv2.phaseCorrelate`, Hann window, on the luminance's fine part): an
   estimator independent of DIS, median and p90 over tiles and prototypes;
 * ``detail_rms``: RMS difference of the fine part (luminance minus a σ = 4 px
-  blur, 0..255) between prototype and neutral inside the tiles;
+  blur, 0..255) between prototype and neutral inside the tiles, and
+  ``detail_corr`` their correlation (higher: the texture lies more alike);
 * expression kept: the texture flow's magnitude at the control points (all,
   and the eyes, brows and lips), inside the lips and the eyes, and the change
   of the aligned prototypes' luminance there (0..255), before vs after.
@@ -89,7 +90,7 @@ def misalignment(luma: np.ndarray, tile_sets: dict, still: dict) -> dict:
     out = {}
     for group, tl in tile_sets.items():
         for kind in ("still", "moving"):
-            flow_px, phase, rms = [], [], []
+            flow_px, phase, rms, corr = [], [], [], []
             for i in range(1, len(luma)):
                 flow = dis.calc(u8[0], u8[i], None)
                 mag = np.linalg.norm(flow, axis=-1)
@@ -103,10 +104,12 @@ def misalignment(luma: np.ndarray, tile_sets: dict, still: dict) -> dict:
                     (dx, dy), _ = cv2.phaseCorrelate(a, b, win)
                     phase.append(np.hypot(dx, dy))
                     rms.append(np.sqrt(np.mean((a - b) ** 2)))
+                    corr.append(np.corrcoef(a.ravel(), b.ravel())[0, 1])
             out[f"{group}_{kind}"] = {
                 "dis_px": _stats(np.concatenate(flow_px) if flow_px else []),
                 "phase_px": _stats(phase),
                 "detail_rms": _stats(rms),
+                "detail_corr": _stats(corr),
             }
     return out
 
@@ -195,11 +198,12 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated clip names (no suffix)")
     for f in ("smooth", "max_shift", "margin", "motion", "consistency", "detail"):
         ap.add_argument(f"--{f.replace('_', '-')}", type=float, default=getattr(TextureFlow, f))
+    ap.add_argument("--degree", type=int, default=TextureFlow.degree)
     args = ap.parse_args(argv)
     settings = TextureFlow(
         **{
             f: getattr(args, f)
-            for f in ("smooth", "max_shift", "margin", "motion", "consistency", "detail")
+            for f in ("smooth", "max_shift", "margin", "motion", "consistency", "detail", "degree")
         }
     )
     cache = Path(args.cache)

@@ -219,3 +219,55 @@ def test_align_prototypes_registers_a_shifted_texture_and_keeps_the_features():
     np.testing.assert_array_equal(flowed.images[1][lips], plain.images[1][lips])
     with pytest.raises(ValueError, match="texture must be one of"):
         align_prototypes(protos, pts, scheme, texture="dense")
+
+
+def test_on_real_frames_the_flow_brings_still_skin_closer_to_the_neutral(small_model, short_clip):
+    """On a real clip the fine texture of still skin differs less from the neutral's after."""
+    import cv2
+
+    from facedetail.io import open_source
+
+    m = small_model
+    frames = open_source(short_clip).read(list(m.prototype_frames))
+    plain = align_prototypes(frames, m.points, m.scheme)
+    flowed = align_prototypes(frames, m.points, m.scheme, texture="flow")
+    shape = plain.images.shape[1:3]
+
+    def fine(img):
+        y = rgb_to_ycc(img)[..., 0]
+        return y - cv2.GaussianBlur(y, (0, 0), 4.0)
+
+    before, after = [], []
+    for i in range(1, len(frames)):
+        motion = np.linalg.norm(plain.displacement[i] - plain.displacement[0], axis=-1)
+        still = texture_weight(shape, m.scheme, plain.reference, motion) > 0.9
+        target = fine(plain.images[0])[still]
+        before.append(np.abs(fine(plain.images[i])[still] - target).mean())
+        after.append(np.abs(fine(flowed.images[i])[still] - target).mean())
+    assert np.mean(after) < np.mean(before)
+    # and the lips are exactly as the control-point warp put them
+    lips = np.zeros(shape, np.uint8)
+    cv2.fillPoly(lips, [np.round(plain.reference[48:60]).astype(np.int32)], 1)
+    np.testing.assert_array_equal(flowed.images[:, lips > 0], plain.images[:, lips > 0])
+
+
+def test_the_polynomial_flow_follows_a_global_stretch_and_ignores_a_local_dent():
+    """degree=2: a texture stretched over the whole face is followed, a local bulge is not."""
+    import cv2
+
+    fixed = _texture((128, 128))
+    yy, xx = np.mgrid[0:128, 0:128].astype(np.float32)
+    stretch = np.stack([0.01 * (xx - 64), 0.015 * (yy - 64)], axis=-1)  # up to ~1 px
+    dent = np.zeros_like(stretch)
+    bump = np.exp(-((xx - 90) ** 2 + (yy - 40) ** 2) / (2 * 6.0**2))
+    dent[..., 0] = 2.5 * bump  # a local 2.5 px push: what an expression does
+    total = stretch + dent
+    # moving(x + total(x)) = fixed(x), to first order: sample fixed at x - total(x)
+    moving = cv2.remap(fixed, xx - total[..., 0], yy - total[..., 1], cv2.INTER_CUBIC)
+    weight = np.ones(fixed.shape, np.float32)
+    flow = residual_flow(moving, fixed, weight, TextureFlow(degree=2, max_shift=0.05), 128.0)
+    inner = (slice(16, -16), slice(16, -16))
+    err = np.linalg.norm(flow - stretch, axis=-1)
+    assert np.median(err[inner]) < 0.15
+    assert err[40, 90] < 0.6  # the dent is not followed (it is 2.5 px there)
+    assert np.linalg.norm(flow[40, 90] - total[40, 90]) > 1.8

@@ -75,7 +75,7 @@ def test_the_flip_gif_has_two_frames_neutral_then_the_prototype():
     rng = np.random.default_rng(0)
     neutral = rng.random((60, 60)).astype(np.float32)
     before = np.roll(neutral, 2, axis=1)
-    gif = texture_flip_gif(neutral, before, neutral, (30, 30, 20), zoom=2)
+    gif = texture_flip_gif(neutral, before, neutral, (30, 30, 20), zoom=2, scale=1)
     frames = iio.imread(gif, index=None, extension=".gif")
     assert frames.shape[0] == 2 and frames.shape[1] == 40
     grey = frames[..., 0] if frames.ndim == 4 else frames

@@ -224,6 +224,12 @@ class TextureFlow:
     detail : float
         Gaussian σ (px) of the low part removed before the flow is measured:
         registration follows the fine texture, not shading or exposure.
+    degree : int, optional
+        Instead of the smoothed field, a polynomial field of this degree in
+        x and y (2: 12 numbers for the whole face), fitted robustly (Cauchy
+        weights, 1 px scale) to the consistent flow: it follows what moves
+        the whole face's texture (a head pitched, a landmark tracker's bias)
+        and cannot follow a cheek hollowed by a pucker.
 
     Examples
     --------
@@ -237,6 +243,7 @@ class TextureFlow:
     motion: float = 0.04
     consistency: float = 0.5
     detail: float = 4.0
+    degree: int | None = None
 
 
 def face_size(mask: np.ndarray) -> float:
@@ -321,6 +328,37 @@ def _dis() -> cv2.DISOpticalFlow:
     return cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
 
 
+def _robust_polynomial(
+    flow: np.ndarray, confidence: np.ndarray, degree: int, size: float, iterations: int = 6
+) -> np.ndarray:
+    """A polynomial field of ``degree`` fitted to ``flow`` by IRLS (Cauchy weights, 1 px)."""
+    h, w = confidence.shape
+    step = max(1, int(size) // 100)  # a few thousand samples are plenty for 12 numbers
+    ys, xs = np.nonzero(confidence[::step, ::step] > 0)
+    if ys.size < 6 * (degree + 1) ** 2:
+        return np.zeros((h, w, 2), np.float32)
+    ys, xs = ys * step, xs * step
+    centre = np.array([w / 2.0, h / 2.0])
+    powers = [(i, j) for i in range(degree + 1) for j in range(degree + 1 - i)]
+
+    def basis(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        u, v = (x - centre[0]) / size, (y - centre[1]) / size
+        return np.stack([u**i * v**j for i, j in powers], axis=-1)
+
+    a = basis(xs.astype(np.float64), ys.astype(np.float64))
+    f = flow[ys, xs].astype(np.float64)
+    prior = confidence[ys, xs].astype(np.float64)
+    weights = prior.copy()
+    coef = np.zeros((len(powers), 2))
+    for _ in range(iterations):
+        sw = np.sqrt(weights)[:, None]
+        coef = np.linalg.lstsq(a * sw, f * sw, rcond=None)[0]
+        residual = np.linalg.norm(a @ coef - f, axis=-1)
+        weights = prior / (1.0 + residual**2)  # Cauchy, scale 1 px
+    gy, gx = np.mgrid[0:h, 0:w].astype(np.float64)
+    return (basis(gx, gy) @ coef).astype(np.float32)
+
+
 def residual_flow(
     moving: np.ndarray,
     fixed: np.ndarray,
@@ -383,10 +421,13 @@ def residual_flow(
     back = cv2.remap(backward, ends[..., 0], ends[..., 1], cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
     consistent = np.linalg.norm(forward + back, axis=-1) <= settings.consistency
     confidence = weight * consistent
-    sigma = max(settings.smooth * size, 0.5)
-    den = cv2.GaussianBlur(confidence, (0, 0), sigma)
-    num = cv2.GaussianBlur(forward * confidence[..., None], (0, 0), sigma)
-    smooth = np.where(den[..., None] > 1e-4, num / np.maximum(den, 1e-4)[..., None], 0.0)
+    if settings.degree is not None:
+        smooth = _robust_polynomial(forward, confidence, settings.degree, size)
+    else:
+        sigma = max(settings.smooth * size, 0.5)
+        den = cv2.GaussianBlur(confidence, (0, 0), sigma)
+        num = cv2.GaussianBlur(forward * confidence[..., None], (0, 0), sigma)
+        smooth = np.where(den[..., None] > 1e-4, num / np.maximum(den, 1e-4)[..., None], 0.0)
     flow = smooth * weight[..., None]
     limit = settings.max_shift * size
     norm = np.linalg.norm(flow, axis=-1, keepdims=True)
@@ -610,9 +651,13 @@ def align_prototypes(
 
     Examples
     --------
-    >>> from facedetail.synthetic import synthetic_clip  # doctest: +SKIP
-    >>> al = align_prototypes(frames, points, scheme_for(68), texture="flow")  # doctest: +SKIP
-    >>> al.texture_flow.shape == (*al.images.shape[:3], 2)  # doctest: +SKIP
+    >>> from facedetail.landmarks import scheme_for
+    >>> frame = (np.random.default_rng(0).random((64, 64, 3)) * 255).astype(np.uint8)
+    >>> pts = np.array([[[16, 16], [48, 16], [48, 48], [16, 48.0]]] * 3)
+    >>> al = align_prototypes([frame] * 3, pts, scheme_for(4), texture="flow")
+    >>> al.texture_flow.shape == (*al.images.shape[:3], 2)
+    True
+    >>> float(np.abs(al.texture_flow).max()) < 0.05  # identical textures: nothing to correct
     True
     """
     if reference not in ("mean", "neutral"):

@@ -142,7 +142,7 @@ def cmd_build(args) -> int:
 
 
 def cmd_inspect(args) -> int:
-    from .figures import reference_picture, write_inspection
+    from .figures import reference_picture, texture_figures, write_inspection
     from .io import atomic_dir
     from .model_file import load_model
 
@@ -154,6 +154,11 @@ def cmd_inspect(args) -> int:
         extra["reference.png"] = figure
     else:
         _say(f"source {model.source} not readable or changed: reference.png skipped")
+    texture = texture_figures(model)
+    if texture is not None:
+        extra.update(texture)
+    else:
+        _say(f"source {model.source} not readable or changed: texture_*.png/.gif skipped")
     with atomic_dir(out) as tmp:
         paths = write_inspection(model, tmp, extra)
         (tmp / "summary.json").write_text(json.dumps(model.summary(), indent=2))

@@ -466,46 +466,63 @@ def _display(patch: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.clip((patch - lo) / max(hi - lo, 1e-6), 0, 1)
 
 
+def _standardized(patch: np.ndarray, spread: float = 2.5) -> np.ndarray:
+    """A patch's fine texture (less a σ = 6 px blur), ±``spread`` σ over 0..1.
+
+    Each patch on its own scale: an exposure or shading difference between
+    prototype and neutral does not hide where their texture lies.
+    """
+    from scipy import ndimage
+
+    patch = np.asarray(patch, dtype=np.float64)
+    fine = patch - ndimage.gaussian_filter(patch, 6.0, mode="reflect")
+    return np.clip(0.5 + fine / (2 * spread * (fine.std() + 1e-9)), 0, 1)
+
+
+def _display_patch(patch: tuple[int, int, int], scale: int) -> tuple[int, int, int]:
+    x, y, side = patch
+    return x, y, side * scale
+
+
 def texture_flip_figure(
     neutral: np.ndarray,
     before: np.ndarray,
     after: np.ndarray,
     patches: dict[str, list[tuple[int, int, int]]],
     name: str,
+    scale: int = 3,
 ) -> Figure:
     """Forehead and cheek patches of a prototype against the neutral, before and after.
 
-    Columns: the neutral, the prototype before texture alignment, after it,
-    and the neutral (red) over the prototype (cyan) before and after, in
-    which misaligned texture shows as coloured fringes and aligned texture
-    as grey.  Luminance, each row's contrast stretched over the neutral's
-    patch (1st to 99th percentile).
+    Columns: the neutral, the prototype before texture alignment, after it
+    (their fine texture, each patch standardized on its own: see
+    :func:`_standardized`), and the neutral (red) over the prototype (cyan)
+    before and after, in which misaligned texture shows as coloured fringes
+    and aligned texture as grey.  The patches are ``scale`` times the side of
+    the measurement patches, around the same centres.  Each title gives the
+    correlation of the prototype's fine texture with the neutral's.
     """
     rows = [(g, p[0 if g == "cheek" else len(p) // 2]) for g, p in patches.items()]
-    fig, axes = _subplots(len(rows), 5, figsize=(12, 2.7 * len(rows)), squeeze=False)
+    fig, axes = _subplots(len(rows), 5, figsize=(13, 3.1 * len(rows)), squeeze=False)
     for r, (group, patch) in enumerate(rows):
-        n, b, a = (_patch(img, patch) for img in (neutral, before, after))
-        lo, hi = np.percentile(n, [1, 99])
-        n, b, a = (_display(x, lo, hi) for x in (n, b, a))
+        shown_patch = _display_patch(patch, scale)
+        n, b, a = (_standardized(_patch(img, shown_patch)) for img in (neutral, before, after))
+        corr = [float(np.corrcoef(n.ravel(), x.ravel())[0, 1]) for x in (b, a)]
         shown = [
             (n, "neutral"),
-            (b, f"{name}: before"),
-            (a, f"{name}: after"),
+            (b, f"{name} before\ncorr with neutral {corr[0]:.3f}"),
+            (a, f"{name} after\ncorr with neutral {corr[1]:.3f}"),
             (_anaglyph(n, b), "neutral red / before cyan"),
             (_anaglyph(n, a), "neutral red / after cyan"),
         ]
         for c, (img, title) in enumerate(shown):
             ax = axes[r, c]
             ax.imshow(img, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
-            diff = float(np.sqrt(np.mean((img - n) ** 2))) if c in (1, 2) else None
-            ax.set_title(
-                f"{group}: {title}" + (f"\nRMS vs neutral {diff:.3f}" if diff is not None else ""),
-                fontsize=8,
-            )
+            ax.set_title(f"{group}: {title}", fontsize=8)
             ax.axis("off")
     fig.suptitle(
-        "texture alignment: a prototype flipped against the neutral (patches at the same "
-        "reference-geometry position)",
+        "texture alignment: a prototype against the neutral, fine texture of the same "
+        "reference-geometry patch",
         fontsize=10,
     )
     fig.tight_layout()
@@ -517,18 +534,22 @@ def texture_flip_gif(
     before: np.ndarray,
     after: np.ndarray,
     patch: tuple[int, int, int],
-    zoom: int = 4,
+    zoom: int = 3,
+    scale: int = 3,
 ) -> bytes:
     """An animated GIF flipping neutral and prototype: left before, right after alignment.
 
     Two frames, 0.6 s each, looping: frame 1 shows the neutral on both
     sides, frame 2 the prototype (before texture alignment on the left,
     after it on the right).  Texture that stands still in the flip is aligned.
+    The patch is ``scale`` times the measurement patch, shown ``zoom`` times,
+    its luminance stretched over the neutral's 1st to 99th percentile.
     """
     import cv2
     import imageio.v3 as iio
 
-    n, b, a = (_patch(img, patch) for img in (neutral, before, after))
+    shown = _display_patch(patch, scale)
+    n, b, a = (_patch(img, shown) for img in (neutral, before, after))
     lo, hi = np.percentile(n, [1, 99])
     n, b, a = (
         cv2.resize(
