@@ -25,7 +25,7 @@ neutral) exceeds ``STILL_PX`` are reported apart as moving.
 Usage::
 
     nice -n 15 env PYTHONPATH=src python benchmarks/texture_alignment.py \\
-        [--clips DIR] [--cache DIR] [--only man-mouth,woman-eyes] > texture.json
+        [--clips DIR] [--cache DIR] [--only man-mouth,woman-eyes] [--pictures DIR] > texture.json
 
 Prints one JSON object on stdout.
 """
@@ -47,10 +47,19 @@ from facedetail.alignment import (
     align_prototypes,
     face_mask,
     face_size,
+    normalize_tone,
     rgb_to_ycc,
+    skin_mask,
     texture_weight,
 )
-from facedetail.figures import skin_patches
+from facedetail.figures import (
+    _patch,
+    save_figure,
+    skin_patches,
+    texture_flip_figure,
+    texture_flip_gif,
+    texture_flow_figure,
+)
 from facedetail.io import open_source, read_track, write_track
 from facedetail.landmarks import scheme_for
 from facedetail.tracking import track_source
@@ -146,7 +155,24 @@ def track_cached(clip: Path, cache: Path):
     return source, track
 
 
-def measure_clip(clip: Path, cache: Path, settings: TextureFlow) -> dict:
+def write_pictures(out: Path, clip: str, y0, y1, flow, face, skin, patches, names) -> int:
+    """The pictures ``inspect`` writes, for one clip; returns the prototype flipped."""
+    out.mkdir(parents=True, exist_ok=True)
+    save_figure(texture_flow_figure(flow, face, y0[0], names, True), out / f"{clip}_flow.png")
+    mag = np.linalg.norm(flow, axis=-1)
+    on = [np.mean([_patch(m, p).mean() for ps in patches.values() for p in ps]) for m in mag]
+    i = int(np.argmax(on))
+    lum = normalize_tone(np.stack([y0[0], y0[i], y1[i]]), skin, "match")
+    save_figure(texture_flip_figure(*lum, patches, names[i]), out / f"{clip}_flip.png")
+    for group, ps in patches.items():
+        gif = texture_flip_gif(*lum, ps[0 if group == "cheek" else len(ps) // 2])
+        (out / f"{clip}_flip_{group}.gif").write_bytes(gif)
+    return i
+
+
+def measure_clip(
+    clip: Path, cache: Path, settings: TextureFlow, pictures: Path | None = None
+) -> dict:
     source, track = track_cached(clip, cache)
     scheme = scheme_for(track.n_points, track.stable)
     chosen = choose_prototypes(source, track, scheme, PrototypeChoice())
@@ -172,7 +198,14 @@ def measure_clip(clip: Path, cache: Path, settings: TextureFlow) -> dict:
     fmag = np.linalg.norm(flow[1:], axis=-1)
     weights = [texture_weight(shape, scheme, ref, motion[i], settings) for i in range(len(frames))]
     face = face_mask(shape, scheme, ref)
+    flipped = None
+    if pictures is not None:
+        names = [f"frame {c}" for c in chosen]
+        skin = skin_mask(shape, scheme, ref)
+        i = write_pictures(pictures, clip.stem, y0, y1, flow, face, skin, tile_sets, names)
+        flipped = names[i]
     return {
+        "flipped": flipped,
         "clip": clip.name,
         "prototypes": [int(c) for c in chosen],
         "canvas": [int(shape[1]), int(shape[0])],
@@ -199,6 +232,7 @@ def main(argv=None) -> int:
     for f in ("smooth", "max_shift", "margin", "motion", "consistency", "detail"):
         ap.add_argument(f"--{f.replace('_', '-')}", type=float, default=getattr(TextureFlow, f))
     ap.add_argument("--degree", type=int, default=TextureFlow.degree)
+    ap.add_argument("--pictures", help="also write the inspect pictures of every clip here")
     args = ap.parse_args(argv)
     settings = TextureFlow(
         **{
@@ -215,7 +249,8 @@ def main(argv=None) -> int:
     result = {"settings": settings.__dict__, "still_px": STILL_PX, "clips": {}}
     for clip in clips:
         print(f"measuring {clip.name}", file=sys.stderr)
-        result["clips"][clip.stem] = measure_clip(clip, cache, settings)
+        pictures = Path(args.pictures) if args.pictures else None
+        result["clips"][clip.stem] = measure_clip(clip, cache, settings, pictures)
     print(json.dumps(result, indent=1))
     return 0
 

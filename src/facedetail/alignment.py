@@ -18,7 +18,8 @@ points pin the features, but between them the skin's fine texture (pores,
 freckles) of two prototypes may still lie a pixel or two apart, and the
 detail chosen from different prototypes then jumps.  A dense optical flow
 (OpenCV's DIS) from the aligned neutral to each aligned prototype, kept only
-where it is consistent forwards and backwards, strongly smoothed, limited in
+where it is consistent forwards and backwards, reduced to a robustly fitted
+quadratic field over the face (or a strongly smoothed one), limited in
 magnitude and faded out over the parts of the face whose motion *is* the
 expression (eyes, brows, lips, and any skin the expression moves), is
 composed into the prototype's one resampling map.
@@ -201,10 +202,11 @@ class TextureFlow:
     Attributes
     ----------
     smooth : float
-        Gaussian σ of the normalized convolution that smooths the flow.  A
-        wide σ leaves only the slowly varying part (the misplacement of a
-        patch of skin by the sparse control points); it cannot follow a
-        wrinkle or a fold, so it cannot draw one.
+        With ``degree=None`` only: Gaussian σ of the normalized convolution
+        that smooths the flow into a free field.  It leaves the slowly
+        varying part (a patch of skin misplaced by the sparse control points),
+        cannot follow a wrinkle or a fold, but does follow a local change of
+        the face the points miss (a cheek hollowed by a pucker).
     max_shift : float
         Largest flow magnitude: the flow corrects residual misalignment,
         it never moves skin far.
@@ -224,12 +226,17 @@ class TextureFlow:
     detail : float
         Gaussian σ (px) of the low part removed before the flow is measured:
         registration follows the fine texture, not shading or exposure.
-    degree : int, optional
-        Instead of the smoothed field, a polynomial field of this degree in
-        x and y (2: 12 numbers for the whole face), fitted robustly (Cauchy
-        weights, 1 px scale) to the consistent flow: it follows what moves
-        the whole face's texture (a head pitched, a landmark tracker's bias)
-        and cannot follow a cheek hollowed by a pucker.
+    degree : int or None
+        The flow is a polynomial field of this degree in x and y (default 2:
+        12 numbers for the whole face), fitted robustly (iteratively
+        reweighted least squares, Cauchy weights with a 1 px scale) to the
+        consistent flow on the allowed skin.  It follows what moves the
+        whole face's texture against its points (a head pitched or turned a
+        little, the tracker's bias on one frame) and treats a local change
+        as an outlier, so it cannot undo a pucker's hollow cheeks or draw a
+        dimple.  None: the smoothed free field (``smooth``).  On man-mouth
+        the free field cost 0.004-0.005 SSIM in every mode, degree 2 cost
+        0.002-0.003 (benchmarks/texture_alignment.py, ``facedetail evaluate``).
 
     Examples
     --------
@@ -243,7 +250,7 @@ class TextureFlow:
     motion: float = 0.04
     consistency: float = 0.5
     detail: float = 4.0
-    degree: int | None = None
+    degree: int | None = 2
 
 
 def face_size(mask: np.ndarray) -> float:
@@ -370,10 +377,11 @@ def residual_flow(
 
     DIS optical flow (OpenCV) is measured both ways on the fine part of the
     luminance; pixels where the two disagree by more than
-    ``settings.consistency`` px are dropped, the rest smoothed by a
-    normalized Gaussian convolution (σ = ``settings.smooth`` of the face's
-    size) weighted by ``weight``, multiplied by ``weight`` and limited to
-    ``settings.max_shift`` of the face's size.
+    ``settings.consistency`` px are dropped, the rest, weighted by
+    ``weight``, reduced to a robust polynomial field (``settings.degree``)
+    or smoothed by a normalized Gaussian convolution (σ =
+    ``settings.smooth`` of the face's size), multiplied by ``weight`` and
+    limited to ``settings.max_shift`` of the face's size.
 
     Parameters
     ----------

@@ -391,26 +391,44 @@ def flow_colours(flow: np.ndarray, limit: float) -> np.ndarray:
 
 
 def texture_flow_figure(
-    model: ActorModel, flows: np.ndarray, applied: bool, limit: float | None = None
+    flows: np.ndarray,
+    face: np.ndarray,
+    neutral: np.ndarray,
+    names: list[str],
+    applied: bool,
+    limit: float | None = None,
 ) -> Figure:
     """The residual texture flow of every prototype, colour-coded, over the face.
 
+    Parameters
+    ----------
+    flows : ndarray, shape (n, H, W, 2)
+        The texture flow of every prototype (the neutral's is zero).
+    face : ndarray of bool, shape (H, W)
+    neutral : ndarray, shape (H, W)
+        The neutral's luminance, shown faintly underneath.
+    names : list of str
+        Prototype names, for the titles.
+    applied : bool
+        Whether the model uses the flow (said in the title).
+    limit : float, optional
+        Magnitude (px) shown white (default: the largest).
+
     Hue is the direction the texture is fetched from, brightness the
-    magnitude (white at ``limit`` px, default the largest magnitude); each
-    title gives the median magnitude inside the face and the maximum.
+    magnitude; arrows on a sparse grid; each title gives the median
+    magnitude inside the face and the maximum.
     """
     n = len(flows)
     mag = np.linalg.norm(flows, axis=-1)
-    face = model.face_mask
     limit = float(mag.max()) if limit is None else limit
     limit = max(limit, 1e-3)
     cols = min(n, 6)
     rows = int(np.ceil(n / cols)) + 1
-    h, w = model.canvas_shape
+    h, w = face.shape
     fig, axes = _subplots(rows, cols, figsize=(2.2 * cols, 2.2 * rows * h / w + 0.5), squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
-    grey = model.images[0, ..., 0]
+    grey = neutral
     for i in range(n):
         ax = axes.ravel()[i]
         rgb = flow_colours(flows[i], limit)
@@ -434,7 +452,7 @@ def texture_flow_figure(
             )
         med = float(np.median(mag[i][face]))
         ax.set_title(
-            f"{'neutral: ' if i == 0 else ''}{model.prototype_names[i]}\n"
+            f"{'neutral: ' if i == 0 else ''}{names[i]}\n"
             f"median {med:.2f}, max {float(mag[i].max()):.2f} px",
             fontsize=7,
         )
@@ -648,7 +666,13 @@ def texture_figures(model: ActorModel) -> dict[str, Figure | bytes] | None:
     luma = normalize_tone(luma, model.skin_mask, "match")  # the flip shows texture, not exposure
     name = model.prototype_names[index]
     out: dict[str, Figure | bytes] = {
-        "texture_flow.png": texture_flow_figure(model, flows, cfg.texture == "flow"),
+        "texture_flow.png": texture_flow_figure(
+            flows,
+            model.face_mask,
+            model.images[0, ..., 0],
+            model.prototype_names,
+            cfg.texture == "flow",
+        ),
         "texture_flip.png": texture_flip_figure(*luma, patches, name),
     }
     for group, ps in patches.items():
