@@ -88,7 +88,10 @@ def test_texture_option_is_validated():
 
 
 def test_texture_alignment_changes_the_texture_not_the_motion_analysis():
-    """The flow moves skin texture only: regions come from the expression (the points)."""
+    """The flow moves skin texture only: regions come from the expression (the points).
+
+    Without tone matching, whose gain follows the skin and so changes with it.
+    """
     from facedetail.actor import BuildConfig, build_actor_model
 
     frames, points, _ = synthetic_clip(16, 128, seed=0)
@@ -98,7 +101,7 @@ def test_texture_alignment_changes_the_texture_not_the_motion_analysis():
             [frames[i] for i in idx],
             points[idx],
             scheme_for(68),
-            BuildConfig(grid=16, levels=2, max_regions=4, texture=t),
+            BuildConfig(grid=16, levels=2, max_regions=4, tone="none", texture=t),
         )
         for t in ("none", "flow")
     }

@@ -315,6 +315,7 @@ def texture_weight(
         if name in groups:
             line = np.round(reference[list(groups[name])] * 16).astype(np.int32)
             cv2.polylines(features, [line], False, 1, 2, cv2.LINE_8, 4)
+    features = cv2.dilate(features, np.ones((3, 3), np.uint8))  # every pixel a feature touches
     inside = cv2.distanceTransform(face.astype(np.uint8), cv2.DIST_L2, 5)
     away = cv2.distanceTransform((features == 0).astype(np.uint8), cv2.DIST_L2, 5)
     ramp = max(settings.margin * size, 1.0)
