@@ -79,6 +79,15 @@ class BuildConfig:
         texture onto the neutral's by a small, smooth residual flow that
         leaves the eyes, brows, lips and moving skin alone, composed into
         the one resampling (see :func:`facedetail.alignment.residual_flow`).
+        Off by default, decided on man-mouth and woman-eyes with ``facedetail
+        evaluate --max-frames 8``: the texture of still skin lies closer to
+        the neutral's (fine-texture correlation on the forehead 0.38 -> 0.48
+        and 0.21 -> 0.32), blends keep more detail (+0.01-0.02), but SSIM
+        fell in every mode (0.002-0.003 on man-mouth, 0.018-0.019 on
+        woman-eyes, whose raised brows move the forehead less than the
+        motion gate) and detail_corr by up to 0.04: the residual it removes
+        is partly appearance the real frames share (head pitch, a forehead
+        raised with the brows), which control points cannot bring back.
 
     Examples
     --------

@@ -236,7 +236,7 @@ class TextureFlow:
         as an outlier, so it cannot undo a pucker's hollow cheeks or draw a
         dimple.  None: the smoothed free field (``smooth``).  On man-mouth
         the free field cost 0.004-0.005 SSIM in every mode, degree 2 cost
-        0.002-0.003 (benchmarks/texture_alignment.py, ``facedetail evaluate``).
+        0.002-0.003 (``facedetail evaluate --max-frames 8``).
 
     Examples
     --------
