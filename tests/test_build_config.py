@@ -31,6 +31,7 @@ def test_the_defaults_are_unchanged_and_valid():
         "warp": (2.0, 2.0, 0.5),
         "interpolation": "bicubic",
         "margin": 0.12,
+        "texture": "none",
     }
 
 
@@ -77,6 +78,12 @@ def test_the_literal_sets_are_the_ones_the_stages_accept():
             r"--tone must be one of match, equalize, none",
         ),
         ("correlation", ["stacked", "x", "y", "mean"], ["z", 0], r"--correlation must be one of"),
+        (
+            "texture",
+            ["none", "flow"],
+            ["Flow", "", None, 1],
+            r"--texture must be one of none, flow",
+        ),
         (
             "interpolation",
             ["bicubic", "lanczos", "bilinear"],
@@ -131,6 +138,7 @@ def test_every_field_has_a_bound_test():
         "interpolation",
         "margin",
         "warp",
+        "texture",
     }
     assert {f.name for f in fields(BuildConfig)} == tested
 
