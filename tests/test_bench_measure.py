@@ -10,35 +10,6 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 independent = pytest.importorskip("independent")
-wa = pytest.importorskip("warp_accuracy")
-
-
-def _points() -> tuple[np.ndarray, np.ndarray]:
-    # A 5x5 lattice, moved smoothly: no two points closer than 10 px.
-    g = np.stack(np.meshgrid(np.arange(20, 80, 12.0), np.arange(20, 80, 12.0)), -1).reshape(-1, 2)
-    return g, g + np.stack([2 * np.sin(g[:, 1] / 15), 1.5 * np.cos(g[:, 0] / 20)], 1)
-
-
-@pytest.mark.parametrize("warp", ["pwa", "tps"])
-def test_interpolating_warps_reach_the_points(warp):
-    target, reference = _points()
-    shape = (100, 100)
-    if warp == "pwa":
-        src = wa.pwa_map(target, reference, shape)
-    else:
-        src = wa.tps_map(target, reference - target, shape)
-    assert src.shape == (100, 100, 2)
-    miss = np.abs(wa.sample_map(src, target) - reference).max()
-    assert miss < (1e-3 if warp == "pwa" else 0.05)
-
-
-def test_pwa_is_affine_inside_a_triangle():
-    target, _ = _points()
-    a = np.array([[1.1, 0.2], [-0.1, 0.9]])
-    src = wa.pwa_map(target, target @ a.T + [3.0, -2.0], (100, 100))
-    # An affine motion of all points is reproduced exactly inside their hull.
-    x, y = 50, 47
-    assert np.allclose(src[y, x], a @ [x, y] + [3.0, -2.0], atol=1e-3)
 
 
 def test_similarity_fit_recovers_a_known_one():

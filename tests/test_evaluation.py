@@ -57,17 +57,25 @@ def test_warp_only_is_near_the_truth_and_enhance_keeps_more_detail_than_blend(sy
     frames, points, model, ev = synthetic_setup
     held = held_out_frames(len(frames), model.prototype_frames, np.ones(len(frames), bool), 3)
     assert held and all(min(abs(h - p) for p in model.prototype_frames) >= 3 for h in held)
-    scores = {mode: [] for mode in ("warp_only", "enhance", "blend")}
-    for k in held[:6]:
-        truth = ev.truth(ev.pose_normalized(frames[k], points[k]), points[k])
-        for mode in scores:
-            scores[mode].append(ev.compare(ev.synthesize(mode, frames[k], points[k]), truth))
-    mean = {mode: {k: np.mean([s[k] for s in v]) for k in v[0]} for mode, v in scores.items()}
-    # The ceiling: above every synthesis, detail kept (the two warps are not exact inverses,
-    # which costs SSIM on this small face's one-pixel pores).
-    assert mean["warp_only"]["ssim"] > max(mean["enhance"]["ssim"], mean["blend"]["ssim"])
-    assert mean["warp_only"]["detail_corr"] > 0.8 and mean["warp_only"]["detail"] > 0.85
-    assert mean["enhance"]["detail"] > mean["blend"]["detail"]
+    for warp in ("piecewise_affine", "beier_neely"):
+        evw = Evaluator(model, ev.synth.replace(warp=warp))
+        scores = {mode: [] for mode in ("warp_only", "enhance", "blend")}
+        for k in held[:6]:
+            truth = evw.truth(evw.pose_normalized(frames[k], points[k]), points[k])
+            for mode in scores:
+                scores[mode].append(evw.compare(evw.synthesize(mode, frames[k], points[k]), truth))
+        mean = {mode: {k: np.mean([s[k] for s in v]) for k in v[0]} for mode, v in scores.items()}
+        # The ceiling: above every synthesis, detail kept (the two warps are not exact
+        # inverses, which costs SSIM on this small face's one-pixel pores).
+        for metric in ("ssim", "detail_corr"):
+            assert mean["warp_only"][metric] > max(mean["enhance"][metric], mean["blend"][metric])
+        assert mean["warp_only"]["detail"] > 0.85
+        assert mean["enhance"]["detail"] > mean["blend"]["detail"]
+        if warp == "beier_neely":
+            # The alignment's own warp: the round trip nearly undoes itself (measured 0.82;
+            # the default piecewise-affine target warp does not undo a Beier-Neely alignment
+            # between the points: 0.74).
+            assert mean["warp_only"]["detail_corr"] > 0.8
 
 
 def test_flicker_of_the_truth_is_one(synthetic_setup):

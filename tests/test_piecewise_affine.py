@@ -88,3 +88,16 @@ def test_mismatched_points_are_refused():
         piecewise_affine_map(m, POINTS[:5], POINTS)
     with pytest.raises(ValueError, match="the mesh has 22 vertices, the points give 21"):
         piecewise_affine_map(m, POINTS[:5], POINTS[:5])
+
+
+def test_an_affine_motion_is_reproduced_inside_the_points_hull():
+    a = np.array([[1.1, 0.2], [-0.1, 0.9]])
+    m = mesh(POINTS, SHAPE)
+    src = piecewise_affine_map(m, POINTS, POINTS @ a.T + [3.0, -2.0])
+    yy, xx = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]]
+    xy = np.stack([xx.ravel(), yy.ravel()], 1).astype(float)
+    inside = Delaunay(POINTS).find_simplex(xy) >= 0
+    assert inside.sum() > 300
+    np.testing.assert_allclose(
+        src.reshape(-1, 2)[inside], xy[inside] @ a.T + [3.0, -2.0], atol=1e-4
+    )

@@ -68,8 +68,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 # The library names the studio builds on, each imported in this one place.
-from .._beier_neely import field_map
-from ..alignment import apply_affine, border_lines, warp_lines, ycc_to_rgb
+from ..alignment import apply_affine, ycc_to_rgb
 from ..animation import animate
 from ..errors import ClampWarning, InputError
 from ..io import write_video
@@ -457,15 +456,12 @@ class StudioState:
         self.prototype_points = [
             _neutral_pose(model, np.asarray(p, dtype=np.float64)) for p in model.points
         ]
-        # The region map on the canvas (label + 1, 0 outside the face) and the reference
-        # shape's warp lines: the overlay is warped like the face, from the reference geometry
-        # onto the shown points.
+        # The region map on the canvas (label + 1, 0 outside the face): the overlay is warped
+        # like the face, from the reference geometry onto the shown points.
         bh, bw = model.canvas_shape
         rows, cols = tile_edges((bh, bw), model.config.grid)
         tiles = (np.asarray(model.regions) + 1).astype(np.uint8)
         self.canvas_labels = np.repeat(np.repeat(tiles, np.diff(rows), 0), np.diff(cols), 1)
-        self.border = border_lines((bh, bw))
-        self.reference_lines = warp_lines(model.segments, model.reference, self.border)
 
     def _thumb(self, i: int) -> bytes:
         rgb = np.clip(ycc_to_rgb(self.model.images[i]), 0, 1)
@@ -557,8 +553,8 @@ class StudioState:
         """The region of every frame pixel where the face for ``points`` shows it.
 
         The region map lives on the tile grid of the reference geometry; the face shown is
-        that geometry warped onto the points, so the map is warped by the same Beier-Neely
-        field (evaluated every 4 px: an overlay does not need the face's accuracy).
+        that geometry warped onto the points, so the map is warped by the synthesizer's own
+        warp (:meth:`~facedetail.synthesis.Synthesizer.warp_map`).
 
         Returns
         -------
@@ -567,13 +563,7 @@ class StudioState:
         """
         m = self.model
         target = self.synth.canvas_points(points)
-        src = field_map(
-            warp_lines(m.segments, target, self.border),
-            self.reference_lines,
-            m.canvas_shape,
-            *m.config.warp,
-            step=max(4, int(getattr(self.synth, "warp_step", 4))),
-        )
+        src = self.synth.warp_map(target)
         warped = cv2.remap(
             self.canvas_labels,
             src[..., 0],
