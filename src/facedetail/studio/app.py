@@ -171,15 +171,7 @@ class NeutralPoseSynthesizer(Synthesizer):
             For the wrong number of points, or a point that is not a number.
         """
         m = self.model
-        points = np.asarray(points, dtype=np.float64)
-        if points.shape != (m.scheme.n_points, 2):
-            raise InputError(
-                f"target has {points.shape[0] if points.ndim == 2 else '?'} "
-                f"control points, the model {m.scheme.n_points}"
-            )
-        if not np.isfinite(points).all():
-            bad = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
-            raise InputError(f"target control point {bad} is not a number")
+        points = self._checked_points(points)
         return m.scheme.extend(points) - np.array(m.box[:2], dtype=np.float64)
 
 

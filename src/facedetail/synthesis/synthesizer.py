@@ -636,17 +636,23 @@ class Synthesizer:
             For the wrong number of points, or a point that is not a number.
         """
         m = self._model
+        points = self._checked_points(points)
+        ext = m.scheme.extend(points)
+        return apply_affine(m.pose_similarity(points), ext) - np.array(m.box[:2], dtype=np.float64)
+
+    def _checked_points(self, points: np.ndarray) -> np.ndarray:
+        """Frame control points as float64 (n_points, 2), or InputError naming the first bad one."""
+        n = self._model.scheme.n_points
         points = np.asarray(points, dtype=np.float64)
-        if points.shape != (m.scheme.n_points, 2):
+        if points.shape != (n, 2):
             raise InputError(
                 f"target has {points.shape[0] if points.ndim == 2 else '?'} "
-                f"control points, the model {m.scheme.n_points}"
+                f"control points, the model {n}"
             )
         if not np.isfinite(points).all():
             bad = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
             raise InputError(f"target control point {bad} is not a number")
-        ext = m.scheme.extend(points)
-        return apply_affine(m.pose_similarity(points), ext) - np.array(m.box[:2], dtype=np.float64)
+        return points
 
     # ------------------------------------------------------------------ weights
     def weight_sets(self, whole_face: bool) -> list[np.ndarray]:
