@@ -765,33 +765,53 @@ class Synthesizer:
 
     def _high_bands(self, selection: Selection, skip: np.ndarray, bands: list) -> None:
         """Fill ``bands`` with the selected high bands of every region not in ``skip``."""
-        w = selection.weights.astype(np.float64)
-        blend = np.array([m in ("blend", "matched") for m in selection.modes])
         for shape, members in self._arrays.bands_by_shape.items():
-            grid = self._masks.grids[shape]
-            out = np.empty((len(members), *shape), np.float32)
-            _kernels._gather_bands_kernel(
+            out = self._selected(
                 self._arrays.stacks_by_shape[shape],
                 selection.group_of_band[members],
-                grid.index,
-                grid.weight,
-                grid.tile_row,
-                grid.tile_col,
-                selection.first,
-                selection.second,
-                selection.fade,
-                skip | blend,
-                out,
+                self._masks.grids[shape],
+                selection,
+                skip,
             )
-            if blend.any():
-                extra = np.empty(shape, np.float32)
-                for k, f in enumerate(members):
-                    _kernels._blend_kernel(
-                        self._arrays.stacks[f], grid.index, grid.weight, w, ~blend, extra
-                    )
-                    out[k] += extra
             for k, f in enumerate(members):
                 bands[f] = out[k]
+
+    def _selected(
+        self,
+        stacks: np.ndarray,
+        groups: np.ndarray,
+        grid: _BandGrid,
+        selection: Selection,
+        skip: np.ndarray,
+    ) -> np.ndarray:
+        """Every band of ``stacks`` (B, n, h, w) as the selection makes it, regions joined.
+
+        A region takes its tile's chosen prototype (``groups``: each band's choice
+        group), cross-faded, or its weights' blend where its kind blends
+        (``blend``, ``matched``); regions in ``skip`` add nothing.
+        """
+        blend = np.array([m in ("blend", "matched") for m in selection.modes])
+        out = np.empty((stacks.shape[0], *stacks.shape[2:]), np.float32)
+        _kernels._gather_bands_kernel(
+            stacks,
+            groups,
+            grid.index,
+            grid.weight,
+            grid.tile_row,
+            grid.tile_col,
+            selection.first,
+            selection.second,
+            selection.fade,
+            skip | blend,
+            out,
+        )
+        if blend.any():
+            w = selection.weights.astype(np.float64)
+            extra = np.empty(stacks.shape[2:], np.float32)
+            for k in range(stacks.shape[0]):
+                _kernels._blend_kernel(stacks[k], grid.index, grid.weight, w, ~blend, extra)
+                out[k] += extra
+        return out
 
     def _blend(self, stack: np.ndarray, grid: _BandGrid, weights: np.ndarray) -> np.ndarray:
         """Every region's blend of ``stack`` (n, h, w) under its mask (eq 9)."""
@@ -911,31 +931,17 @@ class Synthesizer:
         low, detail = self._arrays.colour_split(self._model)
         w = selection.weights.astype(np.float64)
         grid_low = self._masks.grids[pyr.band_shapes[-1]]
-        grid = self._masks.grids[self._model.canvas_shape]
-        blend = np.array([m in ("blend", "matched") for m in selection.modes])
-        chosen = np.empty(detail.shape[:1] + detail.shape[2:], np.float32)
-        _kernels._gather_bands_kernel(
+        chosen = self._selected(
             detail,
             np.zeros(2, np.int64),  # the choice of the high bands' first group
-            grid.index,
-            grid.weight,
-            grid.tile_row,
-            grid.tile_col,
-            selection.first,
-            selection.second,
-            selection.fade,
-            blend,
-            chosen,
+            self._masks.grids[self._model.canvas_shape],
+            selection,
+            np.zeros(self.n_regions, np.bool_),
         )
-        out = []
         none: list[np.ndarray | None] = [None] * (pyr.n_bands - 1)
-        for c in range(2):
-            if blend.any():
-                extra = np.empty(chosen.shape[1:], np.float32)
-                _kernels._blend_kernel(detail[c], grid.index, grid.weight, w, ~blend, extra)
-                chosen[c] += extra
-            out.append(pyr.collapse([*none, self._blend(low[c], grid_low, w)]) + chosen[c])
-        return out
+        return [
+            pyr.collapse([*none, self._blend(low[c], grid_low, w)]) + chosen[c] for c in range(2)
+        ]
 
     def warp_map(self, target: np.ndarray) -> np.ndarray:
         """Where every canvas pixel of the target geometry comes from in the reference's.
