@@ -42,26 +42,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from synthesis import build  # benchmarks/synthesis.py: the same models
 
 REPO = Path(__file__).resolve().parents[1]
 MODES = ("enhance", "stats", "auto", "matched", "regional_blend", "blend")
 FAST = ("enhance", "stats", "auto")
-
-
-def _build(frames, points, count, size=None):
-    from facedetail.actor import build_actor_model
-    from facedetail.landmarks import scheme_for
-    from facedetail.prototypes import select_prototypes
-
-    scheme = scheme_for(68)
-    if size is not None:
-        scale = size / frames.shape[1]
-        frames = np.stack(
-            [cv2.resize(f, (size, size), interpolation=cv2.INTER_CUBIC) for f in frames]
-        )
-        points = points * scale
-    idx = select_prototypes(points, scheme.stable, count)
-    return build_actor_model([frames[i] for i in idx], points[idx], scheme), points
 
 
 def _model(work: Path, name: str, make):
@@ -207,7 +192,7 @@ def main() -> None:
     start = len(frames) // 3
     idx = list(range(start, min(start + args.frames, len(frames))))
 
-    model, model_path = _model(work, "m22", lambda: _build(frames, points, 22)[0])
+    model, model_path = _model(work, "m22", lambda: build(frames, points)[0])
     Synthesizer(model)  # numba compiles (or loads its cache) once
     t0 = time.perf_counter()
     synth = Synthesizer(model)
@@ -226,11 +211,11 @@ def main() -> None:
     res["480_coarse"] = {m: _coarse_stages(synth, points, idx, m) for m in MODES}
     exact = synth.replace(warp_step=1)
     res["480_exact_warp"] = {m: _time_mode(exact, points, idx, m) for m in ("enhance", "blend")}
-    m44, _ = _model(work, "m44", lambda: _build(frames, points, 44)[0])
+    m44, _ = _model(work, "m44", lambda: build(frames, points, count=44)[0])
     s44 = Synthesizer(m44)
     res["480_44_prototypes"] = {m: _time_mode(s44, points, idx, m) for m in MODES}
     del s44, m44
-    big, _ = _model(work, "m1024", lambda: _build(frames, points, 22, size=1024)[0])
+    big, _ = _model(work, "m1024", lambda: build(frames, points, size=1024)[0])
     big_points = points * (1024 / frames.shape[1])
     sbig = Synthesizer(big)
     res["1024"] = {m: _time_mode(sbig, big_points, idx[:15], m) for m in MODES}

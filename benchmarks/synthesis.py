@@ -30,7 +30,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def build(frames, points, size=None):
+def build(frames, points, size=None, count=22):
+    """A model of ``count`` prototypes of the tracked clip (up-scaled to ``size`` px)."""
     from facedetail.actor import build_actor_model
     from facedetail.landmarks import scheme_for
     from facedetail.prototypes import select_prototypes
@@ -42,7 +43,7 @@ def build(frames, points, size=None):
             [cv2.resize(f, (size, size), interpolation=cv2.INTER_CUBIC) for f in frames]
         )
         points = points * scale
-    idx = select_prototypes(points, scheme.stable, 22)
+    idx = select_prototypes(points, scheme.stable, count)
     return build_actor_model([frames[i] for i in idx], points[idx], scheme), points
 
 
