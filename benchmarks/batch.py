@@ -62,6 +62,17 @@ def _batch(rows: list[str], folder: Path, name: str, workers: int) -> dict:
     }
 
 
+def _on_workers(report: dict, key: str, rows: list[str], folder, workers) -> None:
+    """Run one batch on every worker count into ``report[key]`` (and the speed-up of the
+    first two), printing the report so far after each."""
+    for n in workers:
+        report[key][f"{n}_workers"] = _batch(rows, folder, f"{key}-{n}", n)
+        print(json.dumps(report), file=sys.stderr, flush=True)
+    if len(workers) > 1:
+        one, two = (report[key][f"{n}_workers"]["wall_s"] for n in workers[:2])
+        report[key]["speedup"] = round(one / two, 2)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--clips", default=",".join(CLIPS))
@@ -111,12 +122,7 @@ def main() -> None:
         model = next(c for c in clips if c != longest)
         row = [f"animate,models/{model.stem}.fdm,long.mp4,{longest.stem}.npz,,"]
         report["long"] = {"model": model.stem, "drive": longest.stem}
-        for n in workers:
-            report["long"][f"{n}_workers"] = _batch(row, folder, f"long-{n}", n)
-            print(json.dumps(report), file=sys.stderr, flush=True)
-        if len(workers) > 1:
-            one, two = (report["long"][f"{n}_workers"]["wall_s"] for n in workers[:2])
-            report["long"]["speedup"] = round(one / two, 2)
+        _on_workers(report, "long", row, folder, workers)
     many = [c for c in clips if not a.many_clips or c.stem in a.many_clips.split(",")]
     drives = [
         f"animate,models/{m.stem}.fdm,{m.stem}-by-{d.stem}.mp4,{d.stem}.npz,,"
@@ -127,12 +133,7 @@ def main() -> None:
     # the batches below resolve models/... relative to the jobs file: the same folder
     if not a.skip_many:
         report["many"] = {"models": [c.stem for c in many], "drives": len(drives)}
-        for n in workers:
-            report["many"][f"{n}_workers"] = _batch(drives, folder, f"many-{n}", n)
-            print(json.dumps(report), file=sys.stderr, flush=True)
-        if len(workers) > 1:
-            one, two = (report["many"][f"{n}_workers"]["wall_s"] for n in workers[:2])
-            report["many"]["speedup"] = round(one / two, 2)
+        _on_workers(report, "many", drives, folder, workers)
 
     print(json.dumps(report, indent=1))
 
