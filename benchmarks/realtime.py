@@ -12,7 +12,8 @@ machine, one after the other in one process:
   included), median ms over ``--frames`` consecutive tracked frames after one
   warm-up frame, with the per-stage breakdown the synthesizer reports
   (``synthesize(..., times=dict)`` where it exists: for older versions only
-  the coarse table, weights / selection / canvas / render);
+  the coarse table, weights / select / canvas / render, of
+  ``benchmarks/synthesis.py``);
 - the same at 1024², with 44 prototypes, and with the exact warp
   (``warp_step=1``), each as a ratio to the 480² default of the same mode;
 - one interactive edit: new target points to the JPEG bytes the studio sends;
@@ -42,7 +43,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from synthesis import build  # benchmarks/synthesis.py: the same models
+from synthesis import build, time_modes  # benchmarks/synthesis.py: same models, same stages
 
 REPO = Path(__file__).resolve().parents[1]
 MODES = ("enhance", "stats", "auto", "matched", "regional_blend", "blend")
@@ -81,26 +82,6 @@ def _time_mode(synth, points, idx, mode):
     row["q25_q75"] = [round(float(np.percentile(totals, q)), 2) for q in (25, 75)]
     row.update({k: round(float(np.median(v)), 2) for k, v in stages.items()})
     return row
-
-
-def _coarse_stages(synth, points, idx, mode):
-    """Weights / selection / canvas / render medians through the public methods."""
-    out = {"weights": [], "selection": [], "canvas": [], "render": []}
-    for k, i in enumerate([idx[0], *idx]):
-        t0 = time.perf_counter()
-        target = synth.canvas_points(points[i])
-        w, _ = synth.weights(target, whole_face=synth.whole_face(mode))
-        t1 = time.perf_counter()
-        sel = synth.select(synth.mode_weights(w, mode), mode)
-        t2 = time.perf_counter()
-        canvas = synth.canvas(sel)
-        t3 = time.perf_counter()
-        synth.render(canvas, target)
-        t4 = time.perf_counter()
-        if k:
-            for name, dt in zip(out, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
-                out[name].append(dt * 1e3)
-    return {k: round(float(np.median(v)), 2) for k, v in out.items()}
 
 
 def _edit_ms(synth, points, idx):
@@ -208,7 +189,7 @@ def main() -> None:
         "construction_s": round(construction, 3),
     }
     res["480"] = {m: _time_mode(synth, points, idx, m) for m in MODES}
-    res["480_coarse"] = {m: _coarse_stages(synth, points, idx, m) for m in MODES}
+    res["480_coarse"] = time_modes(synth, points, idx)
     exact = synth.replace(warp_step=1)
     res["480_exact_warp"] = {m: _time_mode(exact, points, idx, m) for m in ("enhance", "blend")}
     m44, _ = _model(work, "m44", lambda: build(frames, points, count=44)[0])
