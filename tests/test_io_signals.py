@@ -5,6 +5,7 @@ import signal
 import textwrap
 import threading
 
+import numpy as np
 import pytest
 from _faults import part_files, python_script, signal_when, snapshot
 
@@ -131,6 +132,27 @@ def test_signals_are_held_back_while_renames_must_all_happen():
                 pass
             steps.append("after the kill, still inside")
     assert steps == ["after the kill, still inside"]
+
+
+@pytest.mark.parametrize("step", ["open", "close"])
+def test_a_signal_inside_the_zip_bookkeeping_ends_as_terminated(tmp_path, monkeypatch, step):
+    # Cut short inside zipfile's open or close of a member, the archive refused to close
+    # and its ValueError replaced the termination (build's save: "internal error").
+    import io
+    import zipfile
+
+    from facedetail.io import save_npz
+
+    owner = zipfile.ZipFile if step == "open" else zipfile._ZipWriteFile
+    real = getattr(owner, step)
+
+    def killed(self, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(owner, step, killed)
+    with pytest.raises(Terminated), terminate_on_signals():
+        save_npz(io.BytesIO(), {"a": np.arange(5), "b": np.ones(3)})
 
 
 def test_an_ignored_hangup_stays_ignored():

@@ -136,7 +136,7 @@ def test_an_interrupted_save_leaves_no_file(small_model, tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(np, "savez_compressed", boom)
+    monkeypatch.setattr(np.lib.format, "write_array", boom)
     with pytest.raises(KeyboardInterrupt):
         save_model(small_model, tmp_path / "actor.fdm")
     assert list(tmp_path.iterdir()) == []

@@ -433,6 +433,43 @@ def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def save_npz(fh, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` to the open binary file ``fh`` as a compressed ``.npz`` (no pickle).
+
+    What :func:`numpy.savez_compressed` writes, but a termination
+    (:class:`Terminated`) that lands while :mod:`zipfile` opens or closes a
+    member is held back until that bookkeeping is done: cut short there, the
+    archive refuses to close ("an open writing handle") and that error
+    replaced the termination (seen as "internal error" when ``build`` was
+    killed during its save).  The data itself is written undeferred, so a
+    kill during a long save still acts at once.
+
+    Example
+    -------
+    >>> buffer = _stdio.BytesIO()
+    >>> save_npz(buffer, {"a": np.arange(3)})
+    >>> np.load(_stdio.BytesIO(buffer.getvalue()))["a"].tolist()
+    [0, 1, 2]
+    """
+    import zipfile
+
+    archive = zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED, allowZip64=True)
+    try:
+        for name, value in arrays.items():
+            member = None
+            try:
+                with _deferred_signals():
+                    member = archive.open(f"{name}.npy", "w", force_zip64=True)
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+            finally:
+                if member is not None:
+                    with _deferred_signals():
+                        member.close()
+    finally:
+        with _deferred_signals():
+            archive.close()
+
+
 def not_a_file(path: Path) -> str:
     """Why an input that must be a regular file is not one: missing, a folder, a device..."""
     try:
@@ -1400,7 +1437,7 @@ def write_track(path: str | os.PathLike, track: Track) -> None:
     if track.stable is not None:
         arrays["stable"] = np.array(track.stable, dtype=np.int64)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+        save_npz(fh, arrays)
 
 
 def write_points(path: str | os.PathLike, track: Track) -> None:

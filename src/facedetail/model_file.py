@@ -41,7 +41,7 @@ import numpy as np
 from . import __version__
 from .actor import ActorModel, BuildConfig
 from .errors import InputError
-from .io import atomic_path
+from .io import atomic_path, save_npz
 from .landmarks import PointScheme
 from .pyramid import SteerablePyramid
 
@@ -190,7 +190,7 @@ def save_model(model: ActorModel, path: str | os.PathLike) -> None:
     arrays["images"] = arrays["images"].astype(np.float32)
     payload = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, meta=payload, **arrays)
+        save_npz(fh, {"meta": payload, **arrays})
 
 
 def load_model(path: str | os.PathLike) -> ActorModel:
