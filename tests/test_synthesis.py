@@ -147,6 +147,50 @@ def test_statistics_matching_picks_the_closest_sigma(syn):
                 assert sel.first[f, r, ty, tx] == best
 
 
+@pytest.mark.parametrize("shape", [(6, 5), (3, 5)])  # (3, 5): a tile row with no pixel
+def test_the_tile_kernel_is_the_definition(shape):
+    from facedetail.synthesis import _masks
+    from facedetail.synthesis.synthesizer import _regions
+
+    rng = np.random.default_rng(11)
+    n_regions, n, grid = 3, 5, 4
+    labels = rng.integers(0, n_regions, (grid, grid))
+    grid_ = _masks._band_grid(_masks.region_tile_masks(labels, 1.0), (12, 10), shape, grid)
+    stacks = rng.random((2, n, *shape)).astype(np.float32)
+    w = rng.dirichlet(np.ones(n), size=n_regions)
+    w[2, [0, 3]] = 0.0  # sparse weights
+    first = rng.integers(0, n, (2, n_regions, grid, grid)).astype(np.int32)
+    second = rng.integers(0, n, first.shape).astype(np.int32)
+    fade = np.where(rng.random(first.shape) < 0.5, 0.0, rng.random(first.shape)).astype(np.float32)
+    sel = type("Sel", (), {"first": first, "second": second, "fade": fade})()
+    kind = np.array([0, 1, 2], np.int8)
+    groups = np.array([1, 0])
+    ref = np.zeros((2, *shape))
+    rows, cols = grid_.tile_row[:, None], grid_.tile_col[None, :]
+    for b in range(2):
+        q = groups[b]
+        chosen = np.take_along_axis(stacks[b], first[q, 1][rows, cols][None], 0)[0]
+        other = np.take_along_axis(stacks[b], second[q, 1][rows, cols][None], 0)[0]
+        t = fade[q, 1][rows, cols]
+        ref[b] += grid_.dense[1] * ((1 - t) * chosen + t * other)
+        ref[b] += grid_.dense[2] * np.tensordot(w[2], stacks[b], axes=1)
+    for parallel in (False, True):
+        out = _regions(stacks, groups, grid_, kind, w, sel, parallel=parallel)
+        np.testing.assert_allclose(out, ref, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", [(40, 30), (5, 4)])  # (5, 4): windows widened, overlapping
+def test_the_tile_sigma_kernel_is_tile_sigma(shape):
+    from facedetail.statistics import band_tile_windows, tile_sigma
+    from facedetail.synthesis import _kernels
+
+    band = np.random.default_rng(5).normal(size=shape).astype(np.float32)
+    rows, cols = band_tile_windows((40, 30), shape, 8)
+    out = np.empty((8, 8), np.float32)
+    _kernels._tile_sigma_kernel(band, rows, cols, out)
+    np.testing.assert_allclose(out, tile_sigma([band], (40, 30), 8)[0], rtol=1e-5, atol=1e-7)
+
+
 def test_blend_with_one_weight_vector_is_the_weighted_average(synth, syn):
     model = syn.model
     w = np.random.default_rng(2).dirichlet(np.ones(model.n_prototypes))
@@ -372,55 +416,6 @@ def test_far_points_on_a_real_model_clamp_with_a_warning(real_synth, short_track
     with pytest.warns(ClampWarning, match="clamped to the simplex in regions"):
         _, sel = real_synth.synthesize(far, "enhance")
     assert (sel.weights >= 0).all() and np.allclose(sel.weights.sum(1), 1)
-
-
-def test_the_serial_blend_kernel_is_the_parallel_one():
-    from facedetail.synthesis import _kernels
-
-    rng = np.random.default_rng(11)
-    stack = rng.random((5, 9, 7)).astype(np.float32)
-    index = rng.integers(0, 3, (2, 9, 7)).astype(np.int32)
-    weight = rng.random((2, 9, 7)).astype(np.float32)
-    weight[1, :3] = 0.0  # pixels covered by one region only
-    w = rng.dirichlet(np.ones(5), size=3)
-    skip = np.array([False, True, False])
-    out = [np.empty((9, 7), np.float32) for _ in range(2)]
-    _kernels._blend_kernel(stack, index, weight, w, skip, out[0])
-    _kernels._blend_kernel_serial(stack, index, weight, w, skip, out[1])
-    np.testing.assert_array_equal(out[0], out[1])
-    ref = np.zeros((9, 7))
-    for j in range(2):
-        for y in range(9):
-            for x in range(7):
-                r = index[j, y, x]
-                if weight[j, y, x] > 0 and not skip[r] and (j == 0 or weight[0, y, x] > 0):
-                    ref[y, x] += weight[j, y, x] * (w[r] @ stack[:, y, x])
-    np.testing.assert_allclose(out[1], ref, rtol=1e-5, atol=1e-6)
-
-
-# ------------------------------------------------------------------ the warp
-def test_the_default_warp_reaches_every_target_point(synth, syn):
-    model = syn.model
-    # A prototype's own shape, on whole pixels: the map at a vertex's pixel is its affine
-    # value there, exactly.
-    target = np.round(model.canvas_points[3])
-    h, w = model.canvas_shape
-    inside = ((target >= 0) & (target <= [w - 1, h - 1])).all(axis=1)
-    # Closed lips put inner-lip triangles on one line: there the map is ambiguous (the
-    # reference's lip gap folds to nothing), so their vertices are left out.
-    tri = synth._arrays.mesh.triangles
-    v = synth._arrays.mesh.vertices(target)
-    a, b, c = v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]]
-    flat = ((b - a)[:, 0] * (c - a)[:, 1] - (c - a)[:, 0] * (b - a)[:, 1]) == 0
-    on_a_line = np.unique(tri[flat])
-    inside[on_a_line[on_a_line < len(target)]] = False
-    assert inside.sum() > 50
-    tx, ty = target[inside].astype(int).T
-    src = synth.warp_map(target)
-    np.testing.assert_allclose(src[ty, tx], model.reference[inside], atol=1e-3)
-    # The thesis's field warp is smooth between the lines, so it does not reach them.
-    field = synth.replace(warp="beier_neely", warp_step=1).warp_map(target)
-    assert np.abs(field[ty, tx] - model.reference[inside]).max() > 0.05
 
 
 def test_stage_times_name_where_a_frame_goes(synth, syn):

@@ -3,8 +3,9 @@
 The region map is one-hot on the tile grid, smoothed by a tent filter
 ``feather`` tiles wide (:func:`region_tile_masks`) and interpolated
 bilinearly to every band's pixels (:func:`_band_grid`): a partition of unity
-at every resolution.  :class:`_BandGrid` also keeps, per pixel, the short list
-of regions that cover it, for the compiled gather.
+at every resolution.  :class:`_BandGrid` also keeps every tile's pixel window
+at the band's resolution and the short list of regions whose mask reaches into
+it, for the compiled tile-by-tile pass.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ __all__: list[str] = []
 _TENT_EPS = 1e-9  # guards the division when the radius is near 0 (then only the centre tap)
 MASK_FLOOR = 1e-7
 """Mask values below this are the bilinear interpolation's round-off: dropped (and the
-rest renormalized), they keep every pixel's list of covering regions short."""
+rest renormalized), they keep every tile's list of covering regions short."""
 
 
 def _tent(radius: float) -> np.ndarray:
@@ -65,10 +66,22 @@ class _BandGrid:
     """Region masks and tile lookup at one band resolution."""
 
     dense: np.ndarray  # (R, h, w) float32 region masks
-    index: np.ndarray  # (K, h, w) int32 regions covering each pixel
-    weight: np.ndarray  # (K, h, w) float32 their masks (0 past the last)
-    tile_row: np.ndarray  # (h,) int32
+    tile_row: np.ndarray  # (h,) int32 the tile row of every pixel row
     tile_col: np.ndarray  # (w,) int32
+    row_lo: np.ndarray  # (grid,) int64 every tile row's first pixel row (row_hi: past its last)
+    row_hi: np.ndarray
+    col_lo: np.ndarray  # (grid,) int64
+    col_hi: np.ndarray
+    tile_ptr: np.ndarray  # (grid * grid + 1,) int64 CSR of the regions reaching every tile
+    tile_regions: np.ndarray  # int64
+
+
+def _runs(owner: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``[lo, hi)`` of the pixels owned by each of ``n`` tiles (``owner`` is sorted)."""
+    tiles = np.arange(n)
+    lo = np.searchsorted(owner, tiles, side="left")
+    hi = np.searchsorted(owner, tiles, side="right")
+    return lo.astype(np.int64), hi.astype(np.int64)
 
 
 def _band_grid(
@@ -84,18 +97,32 @@ def _band_grid(
     dense[dense < MASK_FLOOR] = 0.0
     dense /= dense.sum(axis=0, keepdims=True)
     dense = dense.astype(np.float32)
-    count = (dense > 0).sum(axis=0)
-    k = int(count.max())
-    order = np.argsort(-dense, axis=0, kind="stable")[:k]
-    weight = np.take_along_axis(dense, order, axis=0)
     pos_y = (np.arange(shape[0]) + 0.5) * sy - 0.5
     pos_x = (np.arange(shape[1]) + 0.5) * sx - 0.5
     tile_row = np.clip(np.searchsorted(rows, pos_y + 0.5, side="right") - 1, 0, grid - 1)
     tile_col = np.clip(np.searchsorted(cols, pos_x + 0.5, side="right") - 1, 0, grid - 1)
+    row_lo, row_hi = _runs(tile_row, grid)
+    col_lo, col_hi = _runs(tile_col, grid)
+    # Pixels of region r inside every tile, by an integral image of its support.
+    inside = np.zeros((dense.shape[0], shape[0] + 1, shape[1] + 1), np.int32)
+    inside[:, 1:, 1:] = (dense > 0).cumsum(axis=1).cumsum(axis=2)
+    count = (
+        inside[:, row_hi[:, None], col_hi[None, :]]
+        - inside[:, row_lo[:, None], col_hi[None, :]]
+        - inside[:, row_hi[:, None], col_lo[None, :]]
+        + inside[:, row_lo[:, None], col_lo[None, :]]
+    ).reshape(dense.shape[0], grid * grid)
+    tile, region = np.nonzero(count.T > 0)  # sorted by tile
+    tile_ptr = np.zeros(grid * grid + 1, np.int64)
+    np.cumsum(np.bincount(tile, minlength=grid * grid), out=tile_ptr[1:])
     return _BandGrid(
         dense,
-        order.astype(np.int32),
-        weight.astype(np.float32),
         tile_row.astype(np.int32),
         tile_col.astype(np.int32),
+        row_lo,
+        row_hi,
+        col_lo,
+        col_hi,
+        tile_ptr,
+        region.astype(np.int64),
     )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import threading
 import time
 import warnings
@@ -33,7 +34,7 @@ from ..actor import ActorModel
 from ..alignment import _YCC_TO_RGB, apply_affine, border_lines, warp_lines, ycc_to_rgb
 from ..errors import ClampWarning, InputError
 from ..regions import tile_edges
-from ..statistics import tile_sigma
+from ..statistics import band_tile_windows
 from . import _kernels
 from ._masks import _band_grid, _BandGrid, region_tile_masks
 from .modes import Mode, spec
@@ -76,6 +77,9 @@ INFORMATIVE_SPREAD_PX = 0.05
 """A control point that moves less than this (px, std over the prototypes) tells the
 prototypes apart no better than noise: eq 12 does not use it."""
 
+_FFT_WORKERS = min(2, os.cpu_count() or 1)
+"""Threads of the collapse's Fourier transforms (a frame's eight full-resolution bands
+are transformed together: 4.3 -> 2.4 ms on two cores, measured)."""
 _MIN_POINTS_FLOOR = 4  # a region's fewest points for eq 12, however few the prototypes
 _FACE_FEATHER = 0.012  # blur of the face mask's edge, as a fraction of the canvas's larger side
 _PASTE_RAMP = 0.02  # width of the pasted box's fade-in, as a fraction of its smaller side
@@ -436,6 +440,10 @@ class _MaskArrays:
         self.grids: dict[tuple[int, int], _BandGrid] = {
             s: _band_grid(self.tile_masks, model.canvas_shape, s, model.config.grid) for s in shapes
         }
+        # Every tile's pixel window at every band resolution, for tile statistics.
+        self.windows = {
+            s: band_tile_windows(model.canvas_shape, s, model.config.grid) for s in shapes
+        }
         # Tiles where a region's mask reaches (bilinear interpolation reaches one tile on).
         self.support = [
             np.flatnonzero(ndimage.binary_dilation(t > 0).ravel()) for t in self.tile_masks
@@ -480,6 +488,59 @@ def _region_points(model: ActorModel, min_points: int) -> list[np.ndarray]:
             inside = np.unique(np.concatenate([inside, nearest]))
         sets.append(inside)
     return sets
+
+
+_NO_CHOICE = (np.zeros((1, 1, 1, 1), np.int32), np.zeros((1, 1, 1, 1), np.float32))
+
+
+def _regions(
+    stacks: np.ndarray,
+    groups: np.ndarray,
+    grid: _BandGrid,
+    kind: np.ndarray,
+    weights: np.ndarray,
+    selection: Selection | None,
+    parallel: bool = False,
+) -> np.ndarray:
+    """``Σ_r mask_r · X_r`` of every band of ``stacks`` (B, n, h, w) at one resolution.
+
+    ``kind[r]``: 0 the region adds nothing, 1 its selected prototype per tile
+    (``selection``), 2 its ``weights``' blend.  ``parallel`` for the
+    full-resolution bands only: a parallel launch waits for every worker, which
+    costs more than a small band's whole pass on a busy machine.
+    """
+    nonzero = weights != 0
+    coef_ptr = np.zeros(len(weights) + 1, np.int64)
+    np.cumsum(nonzero.sum(axis=1), out=coef_ptr[1:])
+    coef_proto = np.nonzero(nonzero)[1].astype(np.int64)
+    coef_value = weights[nonzero].astype(np.float32)
+    if selection is None:
+        first, fade = _NO_CHOICE
+        second = first
+    else:
+        first, second, fade = selection.first, selection.second, selection.fade
+    out = np.empty((stacks.shape[0], *stacks.shape[2:]), np.float32)
+    kernel = _kernels._regions_kernel if parallel else _kernels._regions_kernel_serial
+    kernel(
+        stacks,
+        np.asarray(groups, np.int64),
+        grid.dense,
+        grid.row_lo,
+        grid.row_hi,
+        grid.col_lo,
+        grid.col_hi,
+        grid.tile_ptr,
+        grid.tile_regions,
+        kind,
+        coef_ptr,
+        coef_proto,
+        coef_value,
+        first,
+        second,
+        fade,
+        out,
+    )
+    return out
 
 
 def _view(holder: str, name: str, doc: str) -> property:
@@ -791,34 +852,14 @@ class Synthesizer:
         (``blend``, ``matched``); regions in ``skip`` add nothing.
         """
         blend = np.array([m in ("blend", "matched") for m in selection.modes])
-        out = np.empty((stacks.shape[0], *stacks.shape[2:]), np.float32)
-        _kernels._gather_bands_kernel(
-            stacks,
-            groups,
-            grid.index,
-            grid.weight,
-            grid.tile_row,
-            grid.tile_col,
-            selection.first,
-            selection.second,
-            selection.fade,
-            skip | blend,
-            out,
-        )
-        if blend.any():
-            w = selection.weights.astype(np.float64)
-            extra = np.empty(stacks.shape[2:], np.float32)
-            for k in range(stacks.shape[0]):
-                _kernels._blend_kernel(stacks[k], grid.index, grid.weight, w, ~blend, extra)
-                out[k] += extra
-        return out
+        kind = np.where(skip, 0, np.where(blend, 2, 1)).astype(np.int8)
+        full = stacks.shape[2:] == self._model.canvas_shape
+        return _regions(stacks, groups, grid, kind, selection.weights, selection, parallel=full)
 
     def _blend(self, stack: np.ndarray, grid: _BandGrid, weights: np.ndarray) -> np.ndarray:
         """Every region's blend of ``stack`` (n, h, w) under its mask (eq 9)."""
-        out = np.empty(stack.shape[1:], np.float32)
-        skip = np.zeros(self.n_regions, np.bool_)
-        _kernels._blend_kernel_serial(stack, grid.index, grid.weight, weights, skip, out)
-        return out
+        kind = np.full(self.n_regions, 2, np.int8)
+        return _regions(stack[None], np.zeros(1, np.int64), grid, kind, weights, None)[0]
 
     def canvas(
         self,
@@ -866,7 +907,7 @@ class Synthesizer:
         if "matched" in selection.modes:
             bands = self.match_sigma(bands, selection)
             clock.tick("matched gain")
-        y = pyr.collapse(bands)
+        y = pyr.collapse(bands, workers=_FFT_WORKERS)
         clock.tick("collapse")
         for r in np.flatnonzero(skip):
             y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
@@ -909,7 +950,10 @@ class Synthesizer:
         grid = m.config.grid
         regional = np.einsum("rgk,rn->ngk", self._masks.tile_masks, selection.weights)
         target = np.einsum("ngk,nfgk->fgk", regional, m.sigma)
-        current = tile_sigma([b for b in bands[:-1]], m.canvas_shape, grid)
+        current = np.empty((len(bands) - 1, grid, grid), np.float32)
+        for f, band in enumerate(bands[:-1]):
+            rows, cols = self._masks.windows[band.shape]
+            _kernels._tile_sigma_kernel(band, rows, cols, current[f])
         gain = np.clip(target / np.maximum(current, _SIGMA_FLOOR), 1.0, self.max_gain)
         gain = gain.astype(np.float32)
         out = []
@@ -922,7 +966,8 @@ class Synthesizer:
         h, w = self._model.canvas_shape
         chroma = self._arrays.chroma
         grid = self._masks.grids[chroma.shape[2:]]
-        halves = [self._blend(chroma[c], grid, weights) for c in range(2)]
+        kind = np.full(self.n_regions, 2, np.int8)  # both channels in one pass: one weight map
+        halves = _regions(chroma, np.zeros(2, np.int64), grid, kind, weights, None)
         return [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
 
     def _chosen_colour(self, selection: Selection) -> list[np.ndarray]:
