@@ -236,7 +236,7 @@ class SteerablePyramid:
         bands.append(sfft.irfft2(low, s=self._lowest_shape).astype(dtype, copy=False))
         return bands
 
-    def collapse(self, bands: list[np.ndarray | None], workers: int = 1) -> np.ndarray:
+    def collapse(self, bands: list[np.ndarray | None]) -> np.ndarray:
         """Rebuild the image from its bands ("collapse-pyramid").
 
         Parameters
@@ -245,10 +245,6 @@ class SteerablePyramid:
             Bands in the order and shapes of :attr:`band_names` /
             :attr:`band_shapes`, e.g. from :meth:`decompose`, possibly edited;
             None stands for a band of zeros (and costs nothing).
-        workers : int, optional
-            Threads for the Fourier transforms: the bands of one resolution
-            are transformed together, split over the threads (the same numbers
-            as one thread).
 
         Returns
         -------
@@ -266,20 +262,12 @@ class SteerablePyramid:
         ftype = np.float32 if single else np.float64
         h0_conj, lo0, levels = self._conj(single)
 
-        # Every given band's spectrum, the bands of one resolution in one batched transform.
-        spectra: list[np.ndarray | None] = [None] * self.n_bands
-        by_shape: dict[tuple[int, int], list[int]] = {}
-        for f, band in enumerate(bands):
-            if band is not None:
-                by_shape.setdefault(band.shape, []).append(f)
-        for members in by_shape.values():
-            stack = np.stack([np.asarray(bands[f], dtype=ftype) for f in members])
-            for f, spec in zip(members, sfft.rfft2(stack, workers=workers), strict=True):
-                spectra[f] = spec
+        def spectrum(band: np.ndarray) -> np.ndarray:
+            return sfft.rfft2(np.asarray(band, dtype=ftype))
 
         lowest = self._lowest_shape
         low = (
-            spectra[-1]
+            spectrum(bands[-1])
             if bands[-1] is not None
             else np.zeros((lowest[0], lowest[1] // 2 + 1), np.complex64 if single else complex)
         )
@@ -290,14 +278,14 @@ class SteerablePyramid:
             small = self._levels[j + 1].shape if j + 1 < self.levels else lowest
             acc = _pad(low, small, shape) * low_mask
             offset -= 4
-            for k, m in enumerate(conj_masks):
-                if bands[offset + k] is not None:
-                    acc += spectra[offset + k] * m
+            for m, band in zip(conj_masks, bands[offset : offset + 4], strict=True):
+                if band is not None:
+                    acc += spectrum(band) * m
             low = acc
         spec = low * lo0
-        for k, m in enumerate(h0_conj):
-            if bands[k] is not None:
-                spec += spectra[k] * m
+        for m, band in zip(h0_conj, bands[:4], strict=True):
+            if band is not None:
+                spec += spectrum(band) * m
         return sfft.irfft2(spec, s=self.shape).astype(ftype, copy=False)
 
     def _conj(self, single: bool):

@@ -65,7 +65,12 @@ def _regions_kernel(
             for y in range(y0, y1):
                 for x in range(width):
                     out[b, y, x] = 0.0
-        coef = np.zeros((n, y1 - y0, width), np.float32)
+        blends = False
+        for e in range(tile_ptr[ty * g_x], tile_ptr[(ty + 1) * g_x]):
+            if kind[tile_regions[e]] == 2:
+                blends = True
+                break
+        coef = np.zeros((n if blends else 0, y1 - y0, width), np.float32)
         used = np.zeros(n, np.bool_)
         for tx in range(g_x):
             x0, x1 = col_lo[tx], col_hi[tx]

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import threading
 import time
 import warnings
@@ -77,9 +76,6 @@ INFORMATIVE_SPREAD_PX = 0.05
 """A control point that moves less than this (px, std over the prototypes) tells the
 prototypes apart no better than noise: eq 12 does not use it."""
 
-_FFT_WORKERS = min(2, os.cpu_count() or 1)
-"""Threads of the collapse's Fourier transforms (a frame's eight full-resolution bands
-are transformed together: 4.3 -> 2.4 ms on two cores, measured)."""
 _MIN_POINTS_FLOOR = 4  # a region's fewest points for eq 12, however few the prototypes
 _FACE_FEATHER = 0.012  # blur of the face mask's edge, as a fraction of the canvas's larger side
 _PASTE_RAMP = 0.02  # width of the pasted box's fade-in, as a fraction of its smaller side
@@ -907,7 +903,7 @@ class Synthesizer:
         if "matched" in selection.modes:
             bands = self.match_sigma(bands, selection)
             clock.tick("matched gain")
-        y = pyr.collapse(bands, workers=_FFT_WORKERS)
+        y = pyr.collapse(bands)
         clock.tick("collapse")
         for r in np.flatnonzero(skip):
             y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
