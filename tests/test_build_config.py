@@ -8,8 +8,8 @@ from typing import get_args
 
 import pytest
 
-from facedetail.actor import BuildConfig, Correlation, Interpolation, Reference, Tone
-from facedetail.alignment import _INTERPOLATION, TONE_METHODS
+from facedetail.actor import Align, BuildConfig, Correlation, Interpolation, Reference, Tone
+from facedetail.alignment import _INTERPOLATION, ALIGN_METHODS, TONE_METHODS
 from facedetail.errors import InputError
 from facedetail.regions import CORRELATION_MODES
 
@@ -32,11 +32,13 @@ def test_the_defaults_are_unchanged_and_valid():
         "interpolation": "bicubic",
         "margin": 0.12,
         "texture": "none",
+        "align": "piecewise_affine",
     }
 
 
 def test_the_literal_sets_are_the_ones_the_stages_accept():
     assert set(get_args(Tone)) == set(TONE_METHODS)
+    assert set(get_args(Align)) == set(ALIGN_METHODS)
     assert set(get_args(Correlation)) == set(CORRELATION_MODES)
     assert set(get_args(Interpolation)) == set(_INTERPOLATION)
     assert set(get_args(Reference)) == {"mean", "neutral"}
@@ -83,6 +85,12 @@ def test_the_literal_sets_are_the_ones_the_stages_accept():
             ["none", "flow"],
             ["Flow", "", None, 1],
             r"--texture must be one of none, flow",
+        ),
+        (
+            "align",
+            ["piecewise_affine", "beier_neely"],
+            ["pwa", "", None],
+            r"--align must be one of piecewise_affine, beier_neely",
         ),
         (
             "interpolation",
@@ -139,6 +147,7 @@ def test_every_field_has_a_bound_test():
         "margin",
         "warp",
         "texture",
+        "align",
     }
     assert {f.name for f in fields(BuildConfig)} == tested
 

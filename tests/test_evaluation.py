@@ -53,29 +53,41 @@ def test_colour_metrics_see_pale_lips_that_luminance_misses(synthetic_setup):
     assert m["ssim"] > 0.99  # what the luminance metrics see: almost nothing
 
 
-def test_warp_only_is_near_the_truth_and_enhance_keeps_more_detail_than_blend(synthetic_setup):
-    frames, points, model, ev = synthetic_setup
+@pytest.mark.parametrize("align", ["piecewise_affine", "beier_neely"])
+def test_warp_only_is_near_the_truth_and_above_every_synthesis(synthetic_setup, align):
+    """The model aligned by each warp, synthesized with the same one (as the defaults pair them)."""
+    from facedetail.actor import BuildConfig
+
+    frames, points, model, _ = synthetic_setup
+    if model.config.align != align:
+        idx = model.prototype_frames
+        model = build_actor_model(
+            [frames[i] for i in idx], points[idx], model.scheme, BuildConfig(align=align),
+            frame_indices=idx,
+        )  # fmt: skip
+    evw = Evaluator(model, Synthesizer(model).replace(warp=align))
     held = held_out_frames(len(frames), model.prototype_frames, np.ones(len(frames), bool), 3)
     assert held and all(min(abs(h - p) for p in model.prototype_frames) >= 3 for h in held)
-    for warp in ("piecewise_affine", "beier_neely"):
-        evw = Evaluator(model, ev.synth.replace(warp=warp))
-        scores = {mode: [] for mode in ("warp_only", "enhance", "blend")}
-        for k in held[:6]:
-            truth = evw.truth(evw.pose_normalized(frames[k], points[k]), points[k])
-            for mode in scores:
-                scores[mode].append(evw.compare(evw.synthesize(mode, frames[k], points[k]), truth))
-        mean = {mode: {k: np.mean([s[k] for s in v]) for k in v[0]} for mode, v in scores.items()}
-        # The ceiling: above every synthesis, detail kept (the two warps are not exact
-        # inverses, which costs SSIM on this small face's one-pixel pores).
-        for metric in ("ssim", "detail_corr"):
-            assert mean["warp_only"][metric] > max(mean["enhance"][metric], mean["blend"][metric])
-        assert mean["warp_only"]["detail"] > 0.85
+    scores = {mode: [] for mode in ("warp_only", "enhance", "blend")}
+    for k in held[:6]:
+        truth = evw.truth(evw.pose_normalized(frames[k], points[k]), points[k])
+        for mode in scores:
+            scores[mode].append(evw.compare(evw.synthesize(mode, frames[k], points[k]), truth))
+    mean = {mode: {k: np.mean([s[k] for s in v]) for k in v[0]} for mode, v in scores.items()}
+    # The ceiling: above every synthesis, detail kept.
+    for metric in ("ssim", "detail_corr"):
+        assert mean["warp_only"][metric] > max(mean["enhance"][metric], mean["blend"][metric])
+    assert mean["warp_only"]["detail"] > 0.85
+    if align == "piecewise_affine":
+        # One mesh both ways: the round trip is all but the identity (measured 0.99).
+        assert mean["warp_only"]["detail_corr"] > 0.95
+    else:
+        # Beier-Neely's round trip nearly undoes itself (measured 0.82) but leaves the
+        # prototypes' pores misaligned, so blending blurs them and enhance keeps more
+        # (measured 0.95 against 0.78).  Aligned by the mesh, the synthetic actor's skin
+        # lines up exactly and blend keeps it too (0.99): only real skin then tells.
+        assert mean["warp_only"]["detail_corr"] > 0.8
         assert mean["enhance"]["detail"] > mean["blend"]["detail"]
-        if warp == "beier_neely":
-            # The alignment's own warp: the round trip nearly undoes itself (measured 0.82;
-            # the default piecewise-affine target warp does not undo a Beier-Neely alignment
-            # between the points: 0.74).
-            assert mean["warp_only"]["detail_corr"] > 0.8
 
 
 def test_flicker_of_the_truth_is_one(synthetic_setup):

@@ -408,6 +408,12 @@ def test_a_markers_model_with_repeated_stable_points_loads(tmp_path):
     np.testing.assert_array_equal(back.segments, model.segments)
 
 
+def test_a_model_from_before_the_align_option_loads_as_beier_neely(tiny_file, tmp_path):
+    """Files written before the ``align`` option were aligned by Beier–Neely."""
+    path = _mutant(tiny_file, tmp_path, meta=lambda m: m["config"].pop("align"))
+    assert load_model(path).config.align == "beier_neely"
+
+
 def test_a_model_from_before_texture_alignment_loads_as_none(tiny_file, tmp_path):
     """Files written before the ``texture`` option had no texture alignment."""
     path = _mutant(tiny_file, tmp_path, meta=lambda m: m["config"].pop("texture"))

@@ -46,6 +46,7 @@ Tone = Literal["match", "equalize", "none"]
 Correlation = Literal["stacked", "x", "y", "mean"]
 Interpolation = Literal["bicubic", "lanczos", "bilinear"]
 Texture = Literal["none", "flow"]
+Align = Literal["piecewise_affine", "beier_neely"]
 
 
 @dataclass
@@ -69,7 +70,7 @@ class BuildConfig:
     max_regions : int
         Largest region count tried.
     warp : tuple of float
-        Beier–Neely ``(a, b, p)``.
+        Beier–Neely ``(a, b, p)`` (for ``align="beier_neely"``).
     interpolation : {"bicubic", "lanczos", "bilinear"}
         Resampling kernel for alignment.
     margin : float
@@ -88,6 +89,19 @@ class BuildConfig:
         motion gate) and detail_corr by up to 0.04: the residual it removes
         is partly appearance the real frames share (head pitch, a forehead
         raised with the brows), which control points cannot bring back.
+    align : {"piecewise_affine", "beier_neely"}
+        How every prototype is warped onto the reference shape: affine on
+        every triangle of the reference points' mesh, the same mesh the
+        default synthesis warp uses (``SynthesisSettings(warp=
+        "piecewise_affine")``), or Beier–Neely's field warp (``warp``).  With
+        the same mesh both ways, a synthesis sends every reference pixel
+        back to where the prototype had it; with two different warps the
+        round trip does not cancel between the points.  Decided on man-mouth
+        and woman-eyes (``facedetail evaluate --max-frames 12``, mode
+        ``auto``: SSIM 0.955 -> 0.969 and 0.940 -> 0.963, detail_corr 0.735
+        -> 0.819 and 0.630 -> 0.713, ΔE 1.22 -> 1.07 and 1.46 -> 1.26).
+        Model files written before this field were aligned by Beier–Neely
+        and load as such.
 
     Examples
     --------
@@ -118,6 +132,7 @@ class BuildConfig:
     interpolation: Interpolation = "bicubic"
     margin: float = 0.12
     texture: Texture = "none"
+    align: Align = "piecewise_affine"
 
     def validate(self) -> None:
         """Refuse every field outside its sane bounds, before any work is done.
@@ -128,10 +143,11 @@ class BuildConfig:
         * ``levels`` (``--levels``), an integer in 1..6: the pyramid needs one
           level, and every level halves the canvas (a 6-level pyramid needs a
           128-pixel canvas already; more levels add nothing but a tiny band).
-        * ``reference``, ``tone``, ``correlation``, ``texture`` (the flags of
-          the same names) and ``interpolation``: one of their
+        * ``reference``, ``tone``, ``correlation``, ``texture``, ``align`` (the
+          flags of the same names) and ``interpolation``: one of their
           :class:`~typing.Literal` values (:data:`Reference`, :data:`Tone`,
-          :data:`Correlation`, :data:`Texture`, :data:`Interpolation`).
+          :data:`Correlation`, :data:`Texture`, :data:`Align`,
+          :data:`Interpolation`).
         * ``k1``, ``k2`` (``--k1``, ``--k2``), finite and >= 0: eq 5 is a sum
           of costs; a negative or NaN weight makes it choose nonsense silently.
         * ``max_regions`` (``--max-regions``), an integer in 2..64: one region
@@ -160,6 +176,7 @@ class BuildConfig:
             ("tone", "--tone", Tone),
             ("correlation", "--correlation", Correlation),
             ("texture", "--texture", Texture),
+            ("align", "--align", Align),
             ("interpolation", "interpolation", Interpolation),
         ):
             value = getattr(self, name)
@@ -434,6 +451,7 @@ def build_actor_model(
         interpolation=config.interpolation,
         progress=wrap,
         texture=config.texture,
+        align=config.align,
     )
     shape = al.images.shape[1:3]
     if min(shape) < max(config.grid, 2 ** (config.levels + 1)):

@@ -35,9 +35,11 @@ import cv2
 import numpy as np
 
 from ._beier_neely import field_map
+from ._piecewise_affine import mesh, piecewise_affine_map
 from .landmarks import PointScheme
 
 __all__ = [
+    "ALIGN_METHODS",
     "TEXTURE_METHODS",
     "TONE_METHODS",
     "Alignment",
@@ -57,6 +59,8 @@ __all__ = [
 
 TONE_METHODS = ("match", "equalize", "none")
 TEXTURE_METHODS = ("none", "flow")
+ALIGN_METHODS = ("piecewise_affine", "beier_neely")
+"""Shape warps of the alignment (:func:`warp_to_reference`'s ``align``)."""
 _INTERPOLATION = {
     "bicubic": cv2.INTER_CUBIC,
     "lanczos": cv2.INTER_LANCZOS4,
@@ -542,8 +546,9 @@ def warp_to_reference(
     warp_params: tuple[float, float, float] = (2.0, 2.0, 0.5),
     interpolation: str = "bicubic",
     flow: np.ndarray | None = None,
+    align: str = "piecewise_affine",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Warp one frame onto the reference shape, pose removal and field warp in one resampling.
+    """Warp one frame onto the reference shape, pose removal and shape warp in one resampling.
 
     Parameters
     ----------
@@ -564,6 +569,11 @@ def warp_to_reference(
         ``x`` is what the plain warp gives at ``x + flow(x)``.  It is
         composed into the map (the smooth map is interpolated, bilinearly),
         so the frame is still resampled once.
+    align : {"piecewise_affine", "beier_neely"}
+        The shape warp (:data:`ALIGN_METHODS`): affine on every triangle of
+        the reference points' mesh (the one the synthesis warp uses, so that
+        a synthesis sends every reference pixel back where it came from), or
+        Beier–Neely's field warp with ``warp_params``.
 
     Returns
     -------
@@ -585,13 +595,18 @@ def warp_to_reference(
     ((40, 40, 3), True)
     """
     shape = (box[3], box[2])
-    border = border_lines(shape)
-    src_map = field_map(
-        warp_lines(segments, reference, border),
-        warp_lines(segments, canvas_points, border),
-        shape,
-        *warp_params,
-    )
+    if align == "piecewise_affine":
+        src_map = piecewise_affine_map(mesh(reference, shape), reference, canvas_points)
+    elif align == "beier_neely":
+        border = border_lines(shape)
+        src_map = field_map(
+            warp_lines(segments, reference, border),
+            warp_lines(segments, canvas_points, border),
+            shape,
+            *warp_params,
+        )
+    else:
+        raise ValueError(f"align must be one of {', '.join(ALIGN_METHODS)}, got {align!r}")
     grid = np.stack(np.meshgrid(np.arange(shape[1]), np.arange(shape[0])), axis=-1)
     displacement = (src_map - grid).astype(np.float32)
     if flow is not None:
@@ -624,6 +639,7 @@ def align_prototypes(
     progress: Callable[[Iterable, str], Iterable] | None = None,
     texture: str = "none",
     texture_settings: TextureFlow | None = None,
+    align: str = "piecewise_affine",
 ) -> Alignment:
     """Align prototype frames onto one reference geometry.
 
@@ -653,6 +669,8 @@ def align_prototypes(
         :func:`texture_weight`), composed into its one resampling map.
     texture_settings : TextureFlow, optional
         The flow's regularization.
+    align : {"piecewise_affine", "beier_neely"}
+        The shape warp onto the reference (:func:`warp_to_reference`).
 
     Returns
     -------
@@ -677,6 +695,8 @@ def align_prototypes(
         )
     if texture not in TEXTURE_METHODS:
         raise ValueError(f"texture must be one of {', '.join(TEXTURE_METHODS)}, got {texture!r}")
+    if align not in ALIGN_METHODS:
+        raise ValueError(f"align must be one of {', '.join(ALIGN_METHODS)}, got {align!r}")
     n = len(frames)
     frame_shape = frames[0].shape[:2]
     ext = scheme.extend(points)
@@ -695,7 +715,16 @@ def align_prototypes(
 
     def warp(i: int, flow: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         return warp_to_reference(
-            frames[i], canvas_pts[i], ref, segments, sims[i], box, warp_params, interpolation, flow
+            frames[i],
+            canvas_pts[i],
+            ref,
+            segments,
+            sims[i],
+            box,
+            warp_params,
+            interpolation,
+            flow,
+            align,
         )
 
     order = [neutral, *(i for i in range(n) if i != neutral)]  # the neutral first: the target

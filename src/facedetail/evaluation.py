@@ -235,6 +235,7 @@ class Evaluator:
             m.box,
             m.config.warp,
             m.config.interpolation,
+            align=m.config.align,
         )
         return self.synth.render(rgb_to_ycc(aligned), target)
 

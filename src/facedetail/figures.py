@@ -318,6 +318,7 @@ def reference_picture(model: ActorModel) -> Figure | None:
         model.box,
         model.config.warp,
         model.config.interpolation,
+        align=model.config.align,
     )
     return reference_figure(model, image, index)
 

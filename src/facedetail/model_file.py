@@ -435,8 +435,9 @@ def _check_meta(name: str, meta: dict) -> _Meta:
 
 
 #: Config fields added after format version 1 was first written, with the value a file
-#: written before them means (``texture``: no texture alignment was done).
-_LATER_CONFIG = {"texture": "none"}
+#: written before them means (``texture``: no texture alignment was done; ``align``: the
+#: prototypes were aligned by Beier–Neely, the only warp then).
+_LATER_CONFIG = {"texture": "none", "align": "beier_neely"}
 
 
 def _check_config(name: str, cfg: dict) -> BuildConfig:

@@ -156,6 +156,12 @@ def _build_rows():
             {"choices": ("none", "flow"), "default": d["texture"]},
         ),
         (
+            "--align",
+            "how the prototypes are warped onto the reference shape: piecewise_affine (the mesh "
+            "the default synthesis warp uses) or beier_neely (the thesis's field warp)",
+            {"choices": ("piecewise_affine", "beier_neely"), "default": d["align"]},
+        ),
+        (
             "--correlation",
             "how 2-D tile motion is correlated",
             {"choices": ("stacked", "x", "y", "mean"), "default": d["correlation"]},
