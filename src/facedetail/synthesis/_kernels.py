@@ -119,14 +119,21 @@ _regions_kernel_serial = numba.njit(cache=True)(_regions_kernel.py_func)
 
 @numba.njit(cache=True)
 def _weighted_sum_kernel(stack, used, coef, out):  # pragma: no cover - compiled
-    """out = Σ_k coef[k] * stack[used[k]] over the images of a stack (n, h, w), one pass."""
+    """out = Σ_k coef[k] * stack[used[k]] over the images of a stack (n, h, w), row by row.
+
+    Every image's row is read contiguously: going through the prototypes pixel by pixel
+    jumps a whole image between reads, which at 1024² was 13x the 480² time for 4.6x the
+    pixels (measured).
+    """
     h, w = out.shape
     for y in range(h):
         for x in range(w):
-            acc = 0.0
-            for k in range(used.shape[0]):
-                acc += coef[k] * stack[used[k], y, x]
-            out[y, x] = acc
+            out[y, x] = 0.0
+        for k in range(used.shape[0]):
+            c = coef[k]
+            i = used[k]
+            for x in range(w):
+                out[y, x] += c * stack[i, y, x]
 
 
 @numba.njit(parallel=True, cache=True)
