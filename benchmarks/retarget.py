@@ -3,26 +3,59 @@
 Usage::
 
     PYTHONPATH=src python benchmarks/retarget.py MODEL.fdm:DRIVE.mp4 [MODEL.fdm:DRIVE.mp4 ...]
-        [--max-frames 150] [--warps bn3 bn+tps] [--save DIR]
+        [--max-frames N] [--warps animate pwa bn3 bn1] [--transfer features|similarity]
+        [--cache DIR] [--save DIR]
 
-For each (model, driving clip) pair: ``load_drive(clip, model, "auto")``, the
-drive subsampled evenly to at most ``--max-frames`` frames, then the
-animation of ``facedetail.animation.animate`` in mode ``auto`` (its
-:func:`~facedetail.animation.plan` and per-frame render; ``bn3`` is exactly
-``animate``; other warps of ``warp_accuracy.py`` swap only the final warp).
-Driver frames and output frames are re-tracked with MediaPipe's face mesh and
-compared:
+For each (model, driving clip) pair the drive is what ``facedetail animate
+MODEL --drive DRIVE`` renders: :func:`facedetail.driving.load_drive` (retarget
+``auto``, dlib's tracking with the default smoothing), one
+:func:`facedetail.animation.plan` over the whole drive (mode ``auto``,
+``AnimationSettings()``), and :func:`facedetail.driving.render_drive`'s frames
+(pose ``neutral``).  ``--transfer similarity`` retargets with the plain
+similarity transfer of :func:`facedetail.animation.retarget` instead of
+:func:`facedetail.driving.retarget_features` (``load_drive``'s default), to
+measure what the feature transfer changes.  The row ``animate`` is exactly that, with the library's
+default :class:`~facedetail.synthesis.SynthesisSettings` (today the
+piecewise-affine warp); the rows ``bn3``, ``bn1``, ``pwa`` of
+``warp_accuracy.py``'s :data:`WARPS` plan and render the same drive with that
+warp instead.  ``--max-frames`` renders an even subsample of the planned
+drive (default: every frame, so that no blink is skipped).
+
+Driver frames and output frames are re-tracked with MediaPipe's face mesh
+(``independent.py``; facedetail tracks with dlib) and compared:
 
 - ``corr``: Pearson correlation over frames between driver and output of
   mouth opening, each eye's opening and each brow's height (each divided by
-  the interocular distance); ``driver_range`` says how much the driver moves
-  each (5th-95th percentile spread, interocular units), so a low correlation
-  where the driver hardly moves means little;
-- ``identity``: dlib face-descriptor distance of output frames to the actor's
-  neutral frame and to the driver's first frame (same person < 0.6);
-- ``blinks``: frames where a driver's eye opening is below ``BLINK`` of its
-  median, and the output's opening of that eye there as a fraction of the
-  output's median (``closed`` when below ``BLINK`` too).
+  the interocular distance);
+- ``driver_range``: how much the driver moves each (5th-95th percentile
+  spread, interocular units); ``noise``: MediaPipe's own jitter of each
+  feature (standard deviation of its change when the driver's frame is moved
+  by (2, 1) px); ``driver_moves``: the features whose range is at least
+  :data:`MOVES` times that jitter, where issue 13's goal (``corr`` ≥ 0.8)
+  applies (``goal_corr`` says which of them meet it);
+- ``identity``: dlib face-descriptor distance (``face-recognition-models``)
+  of output frames to the actor's neutral frame and to the driver's first
+  frame (same person below 0.6; the goal is at most 0.4 to the actor);
+- ``blinks``: frames where a driver's eye opening is below :data:`BLINK` of
+  its median (a full blink), the output's opening of that eye there as a
+  fraction of the output's median, and how many of them are below
+  :data:`BLINK` too (closed).
+
+And, to tell a wrong target from a warp that misses it, the same features in
+facedetail's own point scheme (dlib's 68 points), ``dlib``:
+
+- ``driver``: the driver's dlib track (what the drive was made from);
+- ``target``: the actor's target points (``Drive.points``, retargeted);
+- ``output``: the output frames tracked again with dlib;
+
+each with its median and its values at the driver's blink frames as fractions
+of the median (``blink_ratio``), and the correlations ``target_vs_driver``
+(the transfer) and ``output_vs_target`` (the synthesis and warp).
+
+Tracks (dlib and MediaPipe, of every driving clip) are cached under
+``--cache`` (default ``/tmp/retarget-cache``); ``--save`` writes PNGs
+(driver | output) at the widest mouth, the deepest blink of each eye and the
+closed mouth, and the output video.
 
 Prints one JSON object; ``{"skipped": reason}`` when the MediaPipe venv is missing.
 """
@@ -30,6 +63,7 @@ Prints one JSON object; ``{"skipped": reason}`` when the MediaPipe venv is missi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -41,12 +75,48 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import independent
-from warp_accuracy import WARPS, WarpSynth
+from warp_accuracy import WARPS
 
 BLINK = 0.35
 """An eye counts as closed below this fraction of its clip's median opening."""
+MOVES = 5.0
+"""A driver moves a feature when its 5-95 % spread is at least this many times the jitter."""
+GOAL_CORR = 0.8
+ROWS = ("animate", *WARPS)
+"""``animate``: the library's default settings; the others: :data:`warp_accuracy.WARPS`."""
 
 FEATURES = ("mouth", "eye_right", "eye_left", "brow_right", "brow_left")
+
+# dlib's 68 points (subject's right = image left), as independent.py measures MediaPipe's.
+_D_EYES = {"eye_right": ((37, 41), (38, 40)), "eye_left": ((43, 47), (44, 46))}
+_D_CORNERS = {"eye_right": (36, 39), "eye_left": (42, 45)}
+_D_BROWS = {"brow_right": tuple(range(17, 22)), "brow_left": tuple(range(22, 27))}
+_D_LIPS = ((61, 67), (62, 66), (63, 65))
+
+
+def dlib_features(p: np.ndarray) -> dict[str, float]:
+    """:func:`independent.features` measured on dlib's 68 points (interocular units).
+
+    Gaps are signed (upper minus lower point along the face's up direction), so
+    that target points whose lips or lids cross read below zero, not as an opening.
+    """
+    r = p[list(_D_CORNERS["eye_right"])].mean(0)
+    left = p[list(_D_CORNERS["eye_left"])].mean(0)
+    io = float(np.linalg.norm(left - r))
+    across = (left - r) / io
+    up = np.array([across[1], -across[0]])
+    if np.dot(up, p[27] - p[33]) < 0:  # 27: nose bridge, above 33: nose tip
+        up = -up
+
+    def gap(pairs) -> float:  # signed: negative where the upper point went below the lower
+        return float(np.mean([np.dot(p[a] - p[b], up) for a, b in pairs]))
+
+    out = {"mouth": gap(_D_LIPS) / io}
+    for eye, pairs in _D_EYES.items():
+        out[eye] = gap(pairs) / io
+    for (brow, idx), centre in zip(_D_BROWS.items(), (r, left), strict=True):
+        out[brow] = float(np.dot(p[list(idx)].mean(0) - centre, up)) / io
+    return out
 
 
 def _corr(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -56,125 +126,232 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float | None:
     return round(float(np.corrcoef(a[ok], b[ok])[0, 1]), 3)
 
 
-def _features(marks: np.ndarray) -> dict[str, np.ndarray]:
+def _features(marks: np.ndarray, measure=independent.features) -> dict[str, np.ndarray]:
     out = {f: np.full(len(marks), np.nan) for f in FEATURES}
     for i, lm in enumerate(marks):
         if not np.isnan(lm).any():
-            for f, v in independent.features(lm).items():
+            for f, v in measure(lm).items():
                 out[f][i] = v
     return out
 
 
-def measure_pair(
-    model_path: str, drive_path: str, max_frames: int, warps: list[str], save: Path | None
-) -> dict:
-    from facedetail.animation import AnimationSettings, plan, render
-    from facedetail.driving import load_drive
-    from facedetail.errors import ClampWarning
+def _spread(v: np.ndarray) -> float:
+    return round(float(np.nanpercentile(v, 95) - np.nanpercentile(v, 5)), 4)
+
+
+def _blinks(drv: dict, out: dict) -> dict:
+    res = {}
+    for eye in ("eye_right", "eye_left"):
+        closed = drv[eye] < BLINK * np.nanmedian(drv[eye])
+        ratio = out[eye][closed] / np.nanmedian(out[eye])
+        res[eye] = {
+            "driver_closed_frames": int(closed.sum()),
+            "driver_ratio_there": [
+                round(float(r), 2) for r in drv[eye][closed] / np.nanmedian(drv[eye])
+            ],
+            "output_ratio_there": [round(float(r), 2) for r in ratio],
+            "output_closed": int((ratio < BLINK).sum()),
+        }
+    return res
+
+
+# ------------------------------------------------------------------- cache
+def driver_track(clip: Path, cache: Path) -> Path:
+    """The clip's dlib track as ``load_drive`` makes it (default smoothing), cached as .npz."""
+    from facedetail.io import open_source, write_track
+    from facedetail.tracking import track_source
+
+    out = cache / "tracks" / f"{clip.stem}.npz"
+    if not out.exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_track(out, track_source(open_source(clip)))
+    return out
+
+
+def driver_marks(clip: Path, idx: np.ndarray, cache: Path) -> tuple[np.ndarray, np.ndarray]:
+    """MediaPipe landmarks of the clip's frames ``idx``, and of them moved by (2, 1) px."""
     from facedetail.io import open_source
-    from facedetail.model_file import load_model
+
+    out = cache / "mediapipe" / f"{clip.stem}-{len(idx)}.npz"
+    if out.exists():
+        z = np.load(out)
+        if np.array_equal(z["idx"], idx):
+            return z["marks"], z["shifted"]
+    frames = open_source(clip).read(idx.tolist())
+    shift = np.float32([[1, 0, 2], [0, 1, 1]])
+    moved = [
+        cv2.warpAffine(f, shift, f.shape[1::-1], borderMode=cv2.BORDER_REPLICATE) for f in frames
+    ]
+    marks = independent.track([*frames, *moved])
+    n = len(idx)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, idx=idx, marks=marks[:n], shifted=marks[n:] - np.array([2.0, 1.0]))
+    return marks[:n], marks[n:] - np.array([2.0, 1.0])
+
+
+# ----------------------------------------------------------------- measure
+def render_rows(model, drive, idx: np.ndarray, rows: list[str]) -> tuple[dict, list[str], dict]:
+    """Each row's output frames ``idx`` of the drive, the clamp warnings, seconds per row."""
+    from facedetail.animation import plan
+    from facedetail.driving import render_drive
+    from facedetail.errors import ClampWarning
     from facedetail.synthesis import Synthesizer
 
-    t0 = time.perf_counter()
-    model = load_model(model_path)
-    drive = load_drive(drive_path, model, "auto")
-    n = len(drive.points)
-    idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
-    points = drive.points[idx]
-    synth = Synthesizer(model)
-    ws = WarpSynth(synth)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ClampWarning)
-        made = plan(synth, points, "auto", AnimationSettings())
-    clamp = [str(w.message) for w in caught if issubclass(w.category, ClampWarning)]
-    outputs = {}
-    for warp in warps:
-        if warp == "bn3":
-            outputs[warp] = [render(synth, made, t) for t in range(made.n_frames)]
+    base = Synthesizer(model)
+    outputs, seconds, clamp = {}, {}, []
+    for row in rows:
+        t0 = time.perf_counter()
+        if row == "animate":
+            synth = base
         else:
-            outputs[warp] = [
-                ws.render(synth.canvas(made.selection(t)), made.targets[t], warp)
-                for t in range(made.n_frames)
-            ]
-    driver = open_source(drive_path).read(idx.tolist())
-    t_synth = time.perf_counter() - t0
+            warp, step = WARPS[row]
+            synth = base.replace(warp=warp, warp_step=step)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ClampWarning)
+            made = plan(synth, drive.points)
+        if row == rows[0]:
+            clamp = [str(w.message) for w in caught if issubclass(w.category, ClampWarning)]
+        # render_drive over one-frame spans: animate's frames, only those measured.
+        outputs[row] = [
+            next(render_drive(synth, made, dataclasses.replace(drive, span=range(t, t + 1))))
+            for t in idx.tolist()
+        ]
+        seconds[row] = round(time.perf_counter() - t0, 1)
+    return outputs, clamp, seconds
 
-    images = [*driver, model.neutral_frame]
-    for warp in warps:
-        images += outputs[warp]
-    marks = independent.track(images)
+
+def measure_pair(
+    model_path: str,
+    drive_path: str,
+    max_frames: int | None,
+    rows: list[str],
+    cache: Path,
+    save: Path | None,
+    transfer: str = "features",
+) -> dict:
+    from facedetail.driving import load_drive
+    from facedetail.io import open_source, read_track
+    from facedetail.model_file import load_model
+    from facedetail.tracking import track_frames
+
+    clip = Path(drive_path)
+    model = load_model(model_path)
+    track_path = driver_track(clip, cache)
+    drive = load_drive(track_path, model, "auto", transfer=transfer)
+    track = read_track(track_path)
+    n = drive.n_frames
+    m = n if max_frames is None else min(n, max_frames)
+    idx = np.unique(np.linspace(0, n - 1, m).round().astype(int))
     m = len(idx)
-    drv = _features(marks[:m])
-    neutral = independent.features(marks[m]) if not np.isnan(marks[m]).any() else None
+    outputs, clamp, seconds = render_rows(model, drive, idx, rows)
+    driver = open_source(clip).read(idx.tolist())
+
+    mp_drv, mp_shift = driver_marks(clip, idx, cache)
+    drv = _features(mp_drv)
+    shifted = _features(mp_shift)
+    noise = {f: round(float(np.nanstd(shifted[f] - drv[f])), 4) for f in FEATURES}
+    rng = {f: _spread(drv[f]) for f in FEATURES}
+    moves = [f for f in FEATURES if rng[f] >= MOVES * noise[f]]
+
+    images = [model.neutral_frame]
+    for row in rows:
+        images += outputs[row]
+    marks = independent.track(images)
+    neutral = independent.features(marks[0]) if not np.isnan(marks[0]).any() else None
 
     ident = independent.Identity()
     d_actor = ident.descriptor(model.neutral_frame)
     d_driver = ident.descriptor(driver[0])
     sample = list(range(0, m, max(1, m // 30)))
 
+    d_drv = _features(track.points[idx], dlib_features)
+    d_tgt = _features(drive.points[idx], dlib_features)
+
     result = {
-        "model": model_path,
-        "drive": drive_path,
+        "model": Path(model_path).stem,
+        "drive": clip.stem,
         "frames": int(m),
         "drive_frames": int(n),
+        "transfer": transfer,
         "clamp_warnings": clamp,
-        "driver_range": {
-            f: round(float(np.nanpercentile(v, 95) - np.nanpercentile(v, 5)), 3)
-            for f, v in drv.items()
-        },
-        "actor_neutral": {f: round(v, 3) for f, v in (neutral or {}).items()},
+        "driver_range": rng,
+        "noise": noise,
+        "driver_moves": moves,
+        "actor_neutral": {f: round(v, 4) for f, v in (neutral or {}).items()},
         "identity_actor_vs_driver": (
             round(ident.distance(d_actor, d_driver), 3)
             if d_actor is not None and d_driver is not None
             else None
         ),
-        "warps": {},
+        "rows": {},
     }
-    for j, warp in enumerate(warps):
-        start = m + 1 + j * m
-        out = _features(marks[start : start + m])
+    for j, row in enumerate(rows):
+        out_marks = marks[1 + j * m : 1 + (j + 1) * m]
+        out = _features(out_marks)
         corr = {f: _corr(drv[f], out[f]) for f in FEATURES}
         to_actor, to_driver, missing = [], [], 0
         for t in sample:
-            d = ident.descriptor(outputs[warp][t])
+            d = ident.descriptor(outputs[row][t])
             if d is None or d_actor is None or d_driver is None:
                 missing += 1
                 continue
             to_actor.append(ident.distance(d, d_actor))
             to_driver.append(ident.distance(d, d_driver))
-        blinks = {}
-        for eye in ("eye_right", "eye_left"):
-            closed = drv[eye] < BLINK * np.nanmedian(drv[eye])
-            ratio = out[eye][closed] / np.nanmedian(out[eye])
-            blinks[eye] = {
-                "driver_closed_frames": int(closed.sum()),
-                "output_ratio_there": [round(float(r), 2) for r in ratio],
-                "output_closed": int((ratio < BLINK).sum()),
+        d_out_pts, _ = track_frames(outputs[row])
+        d_out = _features(d_out_pts, dlib_features)
+        dlib_part = {}
+        for name, feats in (("driver", d_drv), ("target", d_tgt), ("output", d_out)):
+            dlib_part[name] = {
+                "median": {f: round(float(np.nanmedian(feats[f])), 4) for f in FEATURES},
+                "range": {f: _spread(feats[f]) for f in FEATURES},
             }
-        result["warps"][warp] = {
+        dlib_part["blinks"] = {
+            eye: {
+                name: [
+                    round(float(r), 2)
+                    for r in (feats[eye] / np.nanmedian(feats[eye]))[
+                        drv[eye] < BLINK * np.nanmedian(drv[eye])
+                    ]
+                ]
+                for name, feats in (("driver", d_drv), ("target", d_tgt), ("output", d_out))
+            }
+            for eye in ("eye_right", "eye_left")
+        }
+        dlib_part["target_vs_driver"] = {f: _corr(d_drv[f], d_tgt[f]) for f in FEATURES}
+        dlib_part["output_vs_target"] = {f: _corr(d_tgt[f], d_out[f]) for f in FEATURES}
+        dlib_part["target_min"] = {
+            f: round(float(np.nanmin(d_tgt[f])), 4) for f in ("mouth", "eye_right", "eye_left")
+        }
+        dlib_part["output_min"] = {
+            f: round(float(np.nanmin(d_out[f])), 4) for f in ("mouth", "eye_right", "eye_left")
+        }
+        blinks = _blinks(drv, out)
+        result["rows"][row] = {
             "corr": corr,
-            "output_range": {
-                f: round(float(np.nanpercentile(v, 95) - np.nanpercentile(v, 5)), 3)
-                for f, v in out.items()
-            },
+            "goal_corr": {f: corr[f] is not None and corr[f] >= GOAL_CORR for f in moves},
+            "output_range": {f: _spread(v) for f, v in out.items()},
             "identity_to_actor_mean": round(float(np.mean(to_actor)), 3) if to_actor else None,
             "identity_to_actor_max": round(float(np.max(to_actor)), 3) if to_actor else None,
             "identity_to_driver_mean": round(float(np.mean(to_driver)), 3) if to_driver else None,
             "identity_frames": len(to_actor),
             "identity_no_face": missing,
             "blinks": blinks,
-            "lost_faces": int(np.isnan(marks[start : start + m]).any(axis=(1, 2)).sum()),
+            "lost_faces": int(np.isnan(out_marks).any(axis=(1, 2)).sum()),
+            "dlib": dlib_part,
+            "seconds": seconds[row],
         }
         if save is not None:
-            _save(save, model_path, drive_path, warp, driver, outputs[warp], drv)
-    result["seconds_synthesis"] = round(t_synth, 1)
+            _save(save, model_path, clip, row, driver, outputs[row], drv, idx, drive.fps)
     return result
 
 
-def _save(folder: Path, model_path, drive_path, warp, driver, output, drv) -> None:
-    """Driver | output at the deepest blink of each eye and the widest mouth."""
+def _save(folder: Path, model_path, clip: Path, row, driver, output, drv, idx, fps) -> None:
+    """Driver | output at the deepest blink of each eye and the widest mouth, and the video."""
+    from facedetail.composite import side_by_side
+    from facedetail.io import write_video
+
     folder.mkdir(parents=True, exist_ok=True)
-    name = f"{Path(model_path).stem}-by-{Path(drive_path).stem}-{warp.replace('+', '_')}"
+    name = f"{Path(model_path).stem}-by-{clip.stem}-{row}"
     picks = {
         "mouth": int(np.nanargmax(drv["mouth"])),
         "eye_right": int(np.nanargmin(drv["eye_right"])),
@@ -182,29 +359,41 @@ def _save(folder: Path, model_path, drive_path, warp, driver, output, drv) -> No
         "mouth_closed": int(np.nanargmin(drv["mouth"])),
     }
     for what, t in picks.items():
-        a, b = driver[t], output[t]
-        h = min(a.shape[0], b.shape[0])
-        a = cv2.resize(a, (round(a.shape[1] * h / a.shape[0]), h))
-        b = cv2.resize(b, (round(b.shape[1] * h / b.shape[0]), h))
-        cv2.imwrite(str(folder / f"{name}-{what}-{t}.png"), np.hstack([a, b])[..., ::-1])
+        img = side_by_side(driver[t], output[t])
+        cv2.imwrite(str(folder / f"{name}-{what}-{int(idx[t])}.png"), img[..., ::-1])
+    write_video(
+        folder / f"{name}.mp4",
+        (side_by_side(a, b) for a, b in zip(driver, output, strict=True)),
+        fps,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("pairs", nargs="+", help="MODEL.fdm:DRIVE.mp4")
-    ap.add_argument("--max-frames", type=int, default=150)
-    ap.add_argument("--warps", nargs="+", default=["bn3"], choices=WARPS)
+    ap.add_argument("--max-frames", type=int, default=None)
+    ap.add_argument("--warps", nargs="+", default=["animate"], choices=ROWS)
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/retarget-cache"))
     ap.add_argument("--save", type=Path, default=None)
+    ap.add_argument("--transfer", default="features", choices=("features", "similarity"))
     args = ap.parse_args(argv)
     reason = independent.skip_reason()
     if reason:
         print(json.dumps({"skipped": reason}))
         return 0
-    out = {"blink_fraction": BLINK, "pairs": []}
+    out = {"blink_fraction": BLINK, "moves_factor": MOVES, "pairs": []}
     for pair in args.pairs:
         model_path, drive_path = pair.rsplit(":", 1)
         out["pairs"].append(
-            measure_pair(model_path, drive_path, args.max_frames, args.warps, args.save)
+            measure_pair(
+                model_path,
+                drive_path,
+                args.max_frames,
+                args.warps,
+                args.cache,
+                args.save,
+                args.transfer,
+            )
         )
         print(json.dumps(out["pairs"][-1]), file=sys.stderr, flush=True)
     print(json.dumps(out, indent=1))

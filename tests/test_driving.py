@@ -347,3 +347,102 @@ def test_no_audio_for_point_files_and_silent_videos(tmp_path):
     with pytest.raises(InputError, match="has no audio stream"):
         write_video(tmp_path / "o.mp4", sm.frames[:3], FPS, audio=AudioSource(silent))
     assert not (tmp_path / "o.mp4").exists()
+
+
+# ------------------------------------------------------------ feature transfer
+
+LIDS = ((37, 41), (38, 40), (43, 47), (44, 46))
+LIPS = ((61, 67), (62, 66), (63, 65))
+
+
+def _gaps(points: np.ndarray, pairs) -> np.ndarray:
+    """Upper minus lower point along image-up (the synthetic faces are upright)."""
+    return np.array([points[..., b, 1] - points[..., a, 1] for a, b in pairs]).T
+
+
+def _driver_with(actor: np.ndarray, lid_gap: float, lip_gap: float) -> np.ndarray:
+    """The actor twice its size elsewhere, lid and inner-lip pairs set to the given gaps (px)."""
+    d = actor * 2.0 + np.array([30.0, -12.0])
+    for pairs, gap in ((LIDS, lid_gap), (LIPS, lip_gap)):
+        for a, b in pairs:
+            mid = (d[a, 1] + d[b, 1]) / 2
+            d[a, 1], d[b, 1] = mid - gap / 2, mid + gap / 2
+    return d
+
+
+def test_a_drivers_full_blink_closes_the_actors_eye_instead_of_crossing_it():
+    from facedetail.animation import retarget
+    from facedetail.driving import retarget_features
+
+    model = synthetic_model().model
+    actor, scheme = model.points[0], model.scheme
+    actor_gap = _gaps(actor, LIDS)  # 4.56 px
+    # The driver's eyes are wider than the actor's (16 px at twice the size: 8 in the actor's
+    # frame); frames: neutral, half closed, shut, opened wider.
+    driver = np.stack([_driver_with(actor, g, 3.0) for g in (16.0, 8.0, 0.0, 24.0)])
+    plain = retarget(driver, 0, actor, scheme)
+    got = retarget_features(driver, 0, actor, scheme)
+    # The plain similarity transfer closes by the driver's 8 px: the lids cross.
+    assert (_gaps(plain[2], LIDS) < -3).all()
+    # The feature transfer opens the actor's eye by the driver's fraction of it.
+    for t, fraction in enumerate((1.0, 0.5, 0.0, 1.5)):
+        assert np.allclose(_gaps(got[t], LIDS), fraction * actor_gap, atol=1e-9)
+    # Only the lids' up-down motion changed.
+    lid_points = [i for pair in LIDS for i in pair]
+    others = np.setdiff1d(np.arange(68), lid_points)
+    assert np.allclose(got[:, others], plain[:, others], atol=1e-9)
+    assert np.allclose(got[:, lid_points, 0], plain[:, lid_points, 0], atol=1e-9)
+
+
+def test_closing_lips_stay_closed_and_opening_lips_move_as_the_driver():
+    from facedetail.animation import retarget
+    from facedetail.driving import retarget_features
+
+    model = synthetic_model().model
+    actor, scheme = model.points[0], model.scheme
+    actor_lips = _gaps(actor, LIPS)  # the synthetic actor's tracked inner lips overlap
+    assert (actor_lips < 0).all()
+    # The driver's neutral lips are parted by 6 px (3 in the actor's frame); it closes them,
+    # then opens wide.
+    driver = np.stack([_driver_with(actor, 16.0, g) for g in (6.0, 0.0, 30.0)])
+    plain = retarget(driver, 0, actor, scheme)
+    got = retarget_features(driver, 0, actor, scheme)
+    assert (_gaps(plain[1], LIPS) < actor_lips - 2.5).all()  # folded past the actor's lips
+    assert np.allclose(_gaps(got[1], LIPS), actor_lips, atol=1e-9)  # closed as the actor's
+    # A midpoint meeting: the pair's centre is where the plain transfer put it.
+    for a, b in LIPS:
+        assert np.allclose(got[1, a] + got[1, b], plain[1, a] + plain[1, b], atol=1e-9)
+    # Opening: the plain transfer, untouched.
+    lip_points = [i for pair in LIPS for i in pair]
+    assert np.allclose(got[2, lip_points], plain[2, lip_points], atol=1e-9)
+    assert np.allclose(got[0], actor, atol=1e-9)  # the driver's neutral is the actor's
+
+
+def test_markers_are_transferred_by_the_similarity_alone():
+    from facedetail.animation import retarget
+    from facedetail.driving import retarget_features
+    from facedetail.landmarks import scheme_for
+
+    rng = np.random.default_rng(0)
+    actor = rng.uniform(0, 100, (12, 2))
+    scheme = scheme_for(12)
+    driver = np.stack([actor * 1.5 + 3, actor * 1.5 + 3 + rng.normal(0, 1, (12, 2))])
+    assert np.array_equal(
+        retarget_features(driver, 0, actor, scheme), retarget(driver, 0, actor, scheme)
+    )
+
+
+def test_load_drive_retargets_with_the_feature_transfer_unless_asked(tmp_path):
+    from facedetail.animation import retarget
+    from facedetail.driving import retarget_features
+
+    model = synthetic_model().model
+    actor = model.points[0]
+    driver = np.stack([_driver_with(actor, g, 3.0) for g in (16.0, 0.0)])
+    path = _write_points(tmp_path / "other.json", driver)
+    drive = load_drive(path, model, "yes")
+    assert np.allclose(drive.points, retarget_features(driver, 0, actor, model.scheme))
+    plain = load_drive(path, model, "yes", transfer="similarity")
+    assert np.allclose(plain.points, retarget(driver, 0, actor, model.scheme))
+    with pytest.raises(InputError, match="transfer must be one of features, similarity"):
+        load_drive(path, model, "yes", transfer="affine")

@@ -16,7 +16,7 @@ import numpy as np
 
 from ._types import Progress
 from .actor import ActorModel
-from .alignment import fit_similarity, invert_affine
+from .alignment import apply_affine, fit_similarity, invert_affine
 from .composite import FILLS, Fill
 from .errors import InputError
 
@@ -28,9 +28,11 @@ if TYPE_CHECKING:
 __all__ = [
     "POINT_SUFFIXES",
     "POSES",
+    "TRANSFERS",
     "Drive",
     "Pose",
     "Retarget",
+    "Transfer",
     "check_in_actor_frame",
     "check_point_count",
     "check_side_by_side",
@@ -39,6 +41,7 @@ __all__ = [
     "frame_range",
     "load_drive",
     "render_drive",
+    "retarget_features",
     "target_from_file",
 ]
 
@@ -49,6 +52,19 @@ Retarget = Literal["auto", "yes", "no"]
 #: the driver's in-plane head motion.
 Pose = Literal["neutral", "driver"]
 POSES = ("neutral", "driver")
+#: How a driver's motion becomes the actor's: ``features`` (:func:`retarget_features`, the
+#: default) or ``similarity`` (:func:`facedetail.animation.retarget` alone).
+Transfer = Literal["features", "similarity"]
+TRANSFERS = ("features", "similarity")
+
+# dlib68's gaps that close: (upper, lower) point pairs of each eye's lids and of the inner lips.
+# An eye's gap is scaled to the actor's eye (a full blink closes it, not crosses it); every gap
+# is kept from turning over (closed lids and lips stay closed instead of folding the warp).
+_LID_PAIRS = {"right_eye": ((1, 5), (2, 4)), "left_eye": ((1, 5), (2, 4))}
+_LIP_PAIRS = {"inner_lips": ((1, 7), (2, 6), (3, 5))}
+#: Bounds of an eye's scale (actor's lid gap over the driver's, both in the actor's frame):
+#: beyond them the driver's neutral eye is nearly shut and its ratio means nothing.
+EYE_SCALE = (0.25, 4.0)
 
 
 def check_point_count(points: np.ndarray, model: ActorModel, what: str) -> None:
@@ -225,6 +241,100 @@ def driver_pose(
     )
 
 
+def _up(points: np.ndarray, scheme) -> np.ndarray:
+    """The face's up direction (unit, image y grows down), perpendicular to the eye line."""
+    right = points[list(scheme.group("right_eye"))].mean(0)
+    left = points[list(scheme.group("left_eye"))].mean(0)
+    across = (left - right) / np.linalg.norm(left - right)
+    up = np.array([across[1], -across[0]])
+    brows = points[list(scheme.group("brows"))].mean(0)
+    return up if np.dot(up, brows - (left + right) / 2) >= 0 else -up
+
+
+def _gap_pairs(scheme, groups: dict) -> list[tuple[int, int]]:
+    if not all(g in scheme.groups for g in (*groups, "right_eye", "left_eye", "brows")):
+        return []
+    return [
+        (scheme.group(g)[a], scheme.group(g)[b]) for g, pairs in groups.items() for a, b in pairs
+    ]
+
+
+def retarget_features(
+    driver: np.ndarray, driver_neutral: int, actor_neutral: np.ndarray, scheme
+) -> np.ndarray:
+    """The driver's motion on the actor's neutral, with lids and lips that close as the driver's.
+
+    :func:`facedetail.animation.retarget` carries every point's motion by the
+    one similarity between the two neutral faces.  A face's eyes are not its
+    size, though: a driver whose neutral lids are 0.16 eye distances apart
+    closes them by 0.16, which on an actor whose lids are 0.09 apart pushes
+    the upper lid 0.07 below the lower one, and a driver whose neutral lips
+    are parted closes them past the actor's closed lips.  The warp then folds
+    the eye or the mouth over (the interior shows) instead of closing it.
+    So, for the schemes that name eyes and lips (``dlib68``):
+
+    - each lid pair's motion along the face's up direction is scaled by the
+      actor's neutral lid gap over the driver's (both measured in the
+      actor's frame, the scale bounded by :data:`EYE_SCALE`): the actor's eye
+      opens and closes by the driver's fraction of it, and a full blink closes it;
+    - no lid or inner-lip pair ends up turned over: where the upper point
+      would be below the lower one, both meet at their midpoint (along up)
+      (or keep the actor's own neutral overlap, where its tracked points cross).
+
+    Everything else (brows, jaw, lip corners, the motion across the face) is
+    :func:`facedetail.animation.retarget`'s; a scheme without eyes and lips
+    gets exactly that.
+
+    Parameters
+    ----------
+    driver : ndarray, shape (T, P, 2)
+        The driver's control points.
+    driver_neutral : int
+        Index of the driver's neutral frame.
+    actor_neutral : ndarray, shape (P, 2)
+        The actor's neutral control points (frame coordinates).
+    scheme : PointScheme
+
+    Returns
+    -------
+    ndarray, shape (T, P, 2)
+
+    Example
+    -------
+    >>> out = retarget_features(driver_points, 0, model.points[0], model.scheme)  # doctest: +SKIP
+    """
+    from .animation import retarget
+
+    out = retarget(driver, driver_neutral, actor_neutral, scheme)
+    lids, lips = _gap_pairs(scheme, _LID_PAIRS), _gap_pairs(scheme, _LIP_PAIRS)
+    if not lids and not lips:
+        return out
+    actor = np.asarray(actor_neutral, dtype=np.float64)
+    up = _up(actor, scheme)
+    stable = list(scheme.stable)
+    base = np.asarray(driver[driver_neutral], dtype=np.float64)
+    # The driver's neutral in the actor's frame: the one motion retarget() adds is out - actor.
+    seen = apply_affine(fit_similarity(base[stable], actor[stable]), base)
+    motion = out - actor
+    for top, bottom in lids:
+        driver_gap = float(np.dot(seen[top] - seen[bottom], up))
+        actor_gap = float(np.dot(actor[top] - actor[bottom], up))
+        if driver_gap <= 0 or actor_gap <= 0:
+            continue  # a shut neutral eye: nothing to scale by
+        k = float(np.clip(actor_gap / driver_gap, *EYE_SCALE))
+        for i in (top, bottom):
+            along = motion[:, i] @ up
+            out[:, i] += np.outer((k - 1.0) * along, up)
+    for top, bottom in lids + lips:
+        # Not below zero, nor below the actor's own neutral gap (its tracked lips may cross).
+        floor = min(float(np.dot(actor[top] - actor[bottom], up)), 0.0)
+        gap = (out[:, top] - out[:, bottom]) @ up
+        shut = np.minimum(gap - floor, 0.0)
+        out[:, top] -= np.outer(shut / 2, up)
+        out[:, bottom] += np.outer(shut / 2, up)
+    return out
+
+
 def frame_range(
     n_frames: int, start: int | None, end: int | None, what: str = "the drive"
 ) -> range:
@@ -309,6 +419,7 @@ def load_drive(
     end: int | None = None,
     tracker=None,
     ahead: int | None = None,
+    transfer: Transfer = "features",
 ) -> Drive:
     """Read or track a driving performance and turn it into the actor's target points.
 
@@ -319,7 +430,7 @@ def load_drive(
         image folder, tracked on the fly.
     model : ActorModel
     retarget : {"auto", "yes", "no"}
-        Apply the driver's motion to the actor's neutral (:func:`facedetail.animation.retarget`).
+        Apply the driver's motion to the actor's neutral (``transfer``).
         ``auto``: unless the drive is the model's own clip (or its track) or a
         marker file (the actor's own motion).
     driver_neutral : int
@@ -338,6 +449,10 @@ def load_drive(
     ahead : int, optional
         For a video: frames decoded ahead of the tracker in a worker thread
         (:func:`facedetail.tracking.track_source`; 0: none).
+    transfer : {"features", "similarity"}
+        When retargeting: :func:`retarget_features` (lids scaled to the actor's
+        eyes, closed lids and lips kept closed) or the plain similarity
+        transfer :func:`facedetail.animation.retarget` (for comparison).
 
     Returns
     -------
@@ -348,7 +463,7 @@ def load_drive(
     InputError
         For an unreadable drive, a point count other than the model's, no face
         in any frame, a driver neutral out of range, ``smooth`` with a point
-        file, an unknown pose, or a frame range outside the drive.
+        file, an unknown pose or transfer, or a frame range outside the drive.
 
     Examples
     --------
@@ -356,12 +471,14 @@ def load_drive(
     >>> p = plan(Synthesizer(model), drive.points)  # doctest: +SKIP
     >>> frames = render_drive(synth, p, drive)  # doctest: +SKIP
     """
-    from .animation import retarget as apply_retarget
+    from .animation import retarget as by_similarity
     from .io import audio_source, open_source, read_track
     from .tracking import interpolate_missing, track_source
 
     if pose not in POSES:
         raise InputError(f"--pose must be one of {', '.join(POSES)}, got {pose!r}")
+    if transfer not in TRANSFERS:
+        raise InputError(f"transfer must be one of {', '.join(TRANSFERS)}, got {transfer!r}")
     path = Path(path)
     video = None
     if path.suffix.lower() in POINT_SUFFIXES:
@@ -398,6 +515,7 @@ def load_drive(
     if do_retarget:
         if not found[driver_neutral]:
             raise InputError(f"--driver-neutral: {path} has no face in frame {driver_neutral}")
+        apply_retarget = retarget_features if transfer == "features" else by_similarity
         driven = apply_retarget(points, driver_neutral, model.points[0], model.scheme)
     head = None
     if pose == "driver":
