@@ -38,8 +38,9 @@ Driver frames and output frames are re-tracked with MediaPipe's face mesh
   frame (same person below 0.6; the goal is at most 0.4 to the actor);
 - ``blinks``: frames where a driver's eye opening is below :data:`BLINK` of
   its median (a full blink), the output's opening of that eye there as a
-  fraction of the output's median, and how many of them are below
-  :data:`BLINK` too (closed).
+  fraction of the actor's neutral opening, and how many of them are below
+  :data:`BLINK` too (closed); ``deepest``: the same at the driver's most
+  closed frame.
 
 And, to tell a wrong target from a warp that misses it, the same features in
 facedetail's own point scheme (dlib's 68 points), ``dlib``:
@@ -48,9 +49,12 @@ facedetail's own point scheme (dlib's 68 points), ``dlib``:
 - ``target``: the actor's target points (``Drive.points``, retargeted);
 - ``output``: the output frames tracked again with dlib;
 
-each with its median and its values at the driver's blink frames as fractions
-of the median (``blink_ratio``), and the correlations ``target_vs_driver``
-(the transfer) and ``output_vs_target`` (the synthesis and warp).
+each with its median and range, its values at the driver's blink frames as
+fractions of the driver's or the actor's neutral (``blinks``; gaps are signed,
+so crossed lids read below zero), and the correlations ``target_vs_driver``
+(the transfer) and ``output_vs_target`` (the synthesis and warp; also with
+MediaPipe's output, ``output_mediapipe_vs_target``).  Per-frame features go to
+``--cache``/features.
 
 Tracks (dlib and MediaPipe, of every driving clip) are cached under
 ``--cache`` (default ``/tmp/retarget-cache``); ``--save`` writes PNGs
@@ -139,11 +143,18 @@ def _spread(v: np.ndarray) -> float:
     return round(float(np.nanpercentile(v, 95) - np.nanpercentile(v, 5)), 4)
 
 
-def _blinks(drv: dict, out: dict) -> dict:
+def _blinks(drv: dict, out: dict, actor: dict | None) -> dict:
+    """At the driver's closed-eye frames: the driver's and the output's eye openings.
+
+    The driver's as a fraction of its median opening, the output's as a
+    fraction of the actor's neutral opening (its median would say nothing
+    where a drive keeps the eyes narrowed most of the time).
+    """
     res = {}
     for eye in ("eye_right", "eye_left"):
         closed = drv[eye] < BLINK * np.nanmedian(drv[eye])
-        ratio = out[eye][closed] / np.nanmedian(out[eye])
+        ratio = out[eye][closed] / (actor[eye] if actor else np.nanmedian(out[eye]))
+        deepest = int(np.nanargmin(drv[eye]))
         res[eye] = {
             "driver_closed_frames": int(closed.sum()),
             "driver_ratio_there": [
@@ -151,6 +162,14 @@ def _blinks(drv: dict, out: dict) -> dict:
             ],
             "output_ratio_there": [round(float(r), 2) for r in ratio],
             "output_closed": int((ratio < BLINK).sum()),
+            "deepest": {
+                "frame": deepest,
+                "driver_ratio": round(float(drv[eye][deepest] / np.nanmedian(drv[eye])), 3),
+                "output_ratio": round(
+                    float(out[eye][deepest] / (actor[eye] if actor else np.nanmedian(out[eye]))),
+                    3,
+                ),
+            },
         }
     return res
 
@@ -266,6 +285,8 @@ def measure_pair(
 
     d_drv = _features(track.points[idx], dlib_features)
     d_tgt = _features(drive.points[idx], dlib_features)
+    d_drv_neutral = dlib_features(track.points[0])  # load_drive's driver neutral
+    d_actor_neutral = dlib_features(model.points[0])
 
     result = {
         "model": Path(model_path).stem,
@@ -278,6 +299,10 @@ def measure_pair(
         "noise": noise,
         "driver_moves": moves,
         "actor_neutral": {f: round(v, 4) for f, v in (neutral or {}).items()},
+        "dlib_neutrals": {
+            "driver": {f: round(v, 4) for f, v in d_drv_neutral.items()},
+            "actor": {f: round(v, 4) for f, v in d_actor_neutral.items()},
+        },
         "identity_actor_vs_driver": (
             round(ident.distance(d_actor, d_driver), 3)
             if d_actor is not None and d_driver is not None
@@ -305,27 +330,45 @@ def measure_pair(
                 "median": {f: round(float(np.nanmedian(feats[f])), 4) for f in FEATURES},
                 "range": {f: _spread(feats[f]) for f in FEATURES},
             }
+        # At the driver's closed-eye frames (MediaPipe's): the driver's dlib opening as a
+        # fraction of its neutral's, the target's and the output's of the actor's neutral.
         dlib_part["blinks"] = {
             eye: {
                 name: [
                     round(float(r), 2)
-                    for r in (feats[eye] / np.nanmedian(feats[eye]))[
-                        drv[eye] < BLINK * np.nanmedian(drv[eye])
-                    ]
+                    for r in (feats[eye] / ref[eye])[drv[eye] < BLINK * np.nanmedian(drv[eye])]
                 ]
-                for name, feats in (("driver", d_drv), ("target", d_tgt), ("output", d_out))
+                for name, feats, ref in (
+                    ("driver", d_drv, d_drv_neutral),
+                    ("target", d_tgt, d_actor_neutral),
+                    ("output", d_out, d_actor_neutral),
+                )
             }
             for eye in ("eye_right", "eye_left")
         }
         dlib_part["target_vs_driver"] = {f: _corr(d_drv[f], d_tgt[f]) for f in FEATURES}
         dlib_part["output_vs_target"] = {f: _corr(d_tgt[f], d_out[f]) for f in FEATURES}
+        # dlib sees closed eyes poorly (it keeps them half open); MediaPipe's output
+        # against the target says more there.
+        dlib_part["output_mediapipe_vs_target"] = {f: _corr(d_tgt[f], out[f]) for f in FEATURES}
+        per_frame = cache / "features" / f"{result['model']}-by-{clip.stem}-{row}-{transfer}.npz"
+        per_frame.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            per_frame,
+            idx=idx,
+            **{f"mp_driver_{f}": drv[f] for f in FEATURES},
+            **{f"mp_output_{f}": out[f] for f in FEATURES},
+            **{f"dlib_driver_{f}": d_drv[f] for f in FEATURES},
+            **{f"dlib_target_{f}": d_tgt[f] for f in FEATURES},
+            **{f"dlib_output_{f}": d_out[f] for f in FEATURES},
+        )
         dlib_part["target_min"] = {
             f: round(float(np.nanmin(d_tgt[f])), 4) for f in ("mouth", "eye_right", "eye_left")
         }
         dlib_part["output_min"] = {
             f: round(float(np.nanmin(d_out[f])), 4) for f in ("mouth", "eye_right", "eye_left")
         }
-        blinks = _blinks(drv, out)
+        blinks = _blinks(drv, out, neutral)
         result["rows"][row] = {
             "corr": corr,
             "goal_corr": {f: corr[f] is not None and corr[f] >= GOAL_CORR for f in moves},

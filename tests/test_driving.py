@@ -387,35 +387,47 @@ def test_a_drivers_full_blink_closes_the_actors_eye_instead_of_crossing_it():
     # The feature transfer opens the actor's eye by the driver's fraction of it.
     for t, fraction in enumerate((1.0, 0.5, 0.0, 1.5)):
         assert np.allclose(_gaps(got[t], LIDS), fraction * actor_gap, atol=1e-9)
-    # Only the lids' up-down motion changed.
+    # Only the lids' up-down motion changed (and the lips', from closed: the next test).
     lid_points = [i for pair in LIDS for i in pair]
-    others = np.setdiff1d(np.arange(68), lid_points)
+    others = np.setdiff1d(np.arange(68), lid_points + [i for pair in LIPS for i in pair])
     assert np.allclose(got[:, others], plain[:, others], atol=1e-9)
     assert np.allclose(got[:, lid_points, 0], plain[:, lid_points, 0], atol=1e-9)
 
 
-def test_closing_lips_stay_closed_and_opening_lips_move_as_the_driver():
+def test_lips_part_as_far_as_the_drivers_from_closed_and_close_when_they_close():
     from facedetail.animation import retarget
     from facedetail.driving import retarget_features
 
     model = synthetic_model().model
     actor, scheme = model.points[0], model.scheme
-    actor_lips = _gaps(actor, LIPS)  # the synthetic actor's tracked inner lips overlap
+    actor_lips = _gaps(actor, LIPS)  # the synthetic actor's tracked inner lips overlap: closed
     assert (actor_lips < 0).all()
-    # The driver's neutral lips are parted by 6 px (3 in the actor's frame); it closes them,
-    # then opens wide.
+    # The driver (twice the actor's size) has parted lips in its neutral, 6 px (3 in the
+    # actor's frame); it closes them, then opens wide (30 px: 15).
     driver = np.stack([_driver_with(actor, 16.0, g) for g in (6.0, 0.0, 30.0)])
     plain = retarget(driver, 0, actor, scheme)
     got = retarget_features(driver, 0, actor, scheme)
     assert (_gaps(plain[1], LIPS) < actor_lips - 2.5).all()  # folded past the actor's lips
-    assert np.allclose(_gaps(got[1], LIPS), actor_lips, atol=1e-9)  # closed as the actor's
-    # A midpoint meeting: the pair's centre is where the plain transfer put it.
+    # From closed: the actor's closed lips plus the driver's gap, in the actor's frame.
+    for t, driver_gap in enumerate((3.0, 0.0, 15.0)):
+        assert np.allclose(_gaps(got[t], LIPS), actor_lips + driver_gap, atol=1e-9)
+    # Each pair's centre is where the plain transfer put it; the other points are its.
     for a, b in LIPS:
-        assert np.allclose(got[1, a] + got[1, b], plain[1, a] + plain[1, b], atol=1e-9)
-    # Opening: the plain transfer, untouched.
+        assert np.allclose(got[:, a] + got[:, b], plain[:, a] + plain[:, b], atol=1e-9)
     lip_points = [i for pair in LIPS for i in pair]
-    assert np.allclose(got[2, lip_points], plain[2, lip_points], atol=1e-9)
-    assert np.allclose(got[0], actor, atol=1e-9)  # the driver's neutral is the actor's
+    others = np.setdiff1d(np.arange(68), lip_points)
+    assert np.allclose(got[:, others], plain[:, others], atol=1e-9)
+
+
+def test_an_actor_with_parted_neutral_lips_closes_them_with_the_driver():
+    from facedetail.driving import retarget_features
+
+    model = synthetic_model().model
+    scheme = model.scheme
+    actor = _driver_with(model.points[0], 4.56, 4.0)  # the actor's neutral lips 4 px apart
+    driver = np.stack([_driver_with(actor, 9.12, g) for g in (0.0, 0.0, 10.0)])
+    got = retarget_features(driver, 0, actor, scheme)
+    assert np.allclose(_gaps(got, LIPS), [[0.0] * 3, [0.0] * 3, [5.0] * 3], atol=1e-9)
 
 
 def test_markers_are_transferred_by_the_similarity_alone():

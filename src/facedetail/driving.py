@@ -268,18 +268,23 @@ def retarget_features(
     one similarity between the two neutral faces.  A face's eyes are not its
     size, though: a driver whose neutral lids are 0.16 eye distances apart
     closes them by 0.16, which on an actor whose lids are 0.09 apart pushes
-    the upper lid 0.07 below the lower one, and a driver whose neutral lips
-    are parted closes them past the actor's closed lips.  The warp then folds
-    the eye or the mouth over (the interior shows) instead of closing it.
-    So, for the schemes that name eyes and lips (``dlib68``):
+    the upper lid 0.07 below the lower one; a driver whose neutral lips are
+    parted closes them past the actor's closed lips, and an actor whose
+    neutral lips are parted keeps them parted when the driver's close.  The
+    warp then folds the eye or the mouth over, or shows the mouth's interior,
+    instead of closing it.  So, for the schemes that name eyes and lips
+    (``dlib68``), along the face's up direction:
 
-    - each lid pair's motion along the face's up direction is scaled by the
-      actor's neutral lid gap over the driver's (both measured in the
-      actor's frame, the scale bounded by :data:`EYE_SCALE`): the actor's eye
-      opens and closes by the driver's fraction of it, and a full blink closes it;
-    - no lid or inner-lip pair ends up turned over: where the upper point
-      would be below the lower one, both meet at their midpoint (along up)
-      (or keep the actor's own neutral overlap, where its tracked points cross).
+    - each lid pair's motion is scaled by the actor's neutral lid gap over
+      the driver's (both measured in the actor's frame, the scale bounded by
+      :data:`EYE_SCALE`): the actor's eye opens and closes by the driver's
+      fraction of it, and a full blink closes it;
+    - each inner-lip pair's gap is the driver's gap above closed lips, added
+      to the actor's closed lips (closed: a gap of zero, or a neutral's own
+      when its tracked lips cross): the actor's lips part as far as the
+      driver's and close when they close, whatever either neutral did;
+    - no lid or inner-lip pair ends up turned over, past closed: where it
+      would, both points meet at their midpoint.
 
     Everything else (brows, jaw, lip corners, the motion across the face) is
     :func:`facedetail.animation.retarget`'s; a scheme without eyes and lips
@@ -325,6 +330,14 @@ def retarget_features(
         for i in (top, bottom):
             along = motion[:, i] @ up
             out[:, i] += np.outer((k - 1.0) * along, up)
+    for top, bottom in lips:
+        # retarget() adds the driver's gap change since its neutral to the actor's neutral
+        # gap; measured from closed instead, the gap differs by this constant.
+        driver_gap = float(np.dot(seen[top] - seen[bottom], up))
+        actor_gap = float(np.dot(actor[top] - actor[bottom], up))
+        shift = max(driver_gap, 0.0) - max(actor_gap, 0.0)
+        out[:, top] += shift / 2 * up
+        out[:, bottom] -= shift / 2 * up
     for top, bottom in lids + lips:
         # Not below zero, nor below the actor's own neutral gap (its tracked lips may cross).
         floor = min(float(np.dot(actor[top] - actor[bottom], up)), 0.0)
