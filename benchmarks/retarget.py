@@ -61,6 +61,37 @@ Tracks (dlib and MediaPipe, of every driving clip) are cached under
 (driver | output) at the widest mouth, the deepest blink of each eye and the
 closed mouth, and the output video.
 
+Measured on the shared clips (every frame, models of 22 prototypes), before
+(``--transfer similarity``) and after (``features``) the feature transfer:
+correlation of mouth / right eye / left eye / right brow / left brow, and the
+driver's full-blink frames where the output's eye is closed too.
+
+=========================  ==============================  ==============================
+actor by driver            similarity                      features
+=========================  ==============================  ==============================
+man-mouth by woman-eyes    .43 .92 .88 .95 .95, 55+37/118  .42 .90 .90 .96 .96, 45+46/118
+man-mouth by woman-frown   .94 .79 .63 .90 .85, 32/179     .95 .78 .66 .80 .85, 20/179
+man-pucker by woman-eyes   .45 .95 .90 .89 .93, 109/118    .48 .96 .92 .94 .95, 112/118
+man-pucker by woman-frown  .96 .88 .83 .92 .93, 40/179     .96 .86 .86 .90 .91, 43/179
+woman-eyes by man-mouth    .99 .72 .62 .55 .43, 0/12       .99 .77 .65 .51 .37, 1/12
+woman-eyes by man-pucker   .95 .77 .74 .83 .82, 0/11       .95 .81 .74 .86 .83, 0/11
+woman-frown by man-mouth   .98 .90 .52 .47 .16, 0/12       .98 .87 .69 .31 .29, 0/12
+woman-frown by man-pucker  .97 .89 .69 .80 .86, 0/11       .98 .88 .78 .80 .82, 0/11
+=========================  ==============================  ==============================
+
+(woman-eyes hardly moves her mouth: range 0.002, below MediaPipe's jitter; man-mouth's
+brows move 0.02-0.03.)  With the similarity transfer the women's blinks crossed the
+men's target lids (dlib gap -0.2 to -0.6 of the actor's neutral) and woman-eyes' parted
+neutral lips crossed man-mouth's all clip long; the feature transfer closes them to
+the driver's own fraction instead.  What is left is upstream of the transfer: dlib
+reads a closed eye as half open (the men's full blinks, MediaPipe 0.26 of the median,
+are 0.55 of the neutral in dlib's points, smoothed or not), so targets never close a
+woman's eye, and it tracks the men's small eye and brow motions loosely (driver dlib
+against driver MediaPipe: eyes 0.65-0.87, brows 0.45-0.85) while the outputs follow
+their targets (0.84-0.98).  Where an output misses its target (man-mouth by
+woman-frown's eyes, 0.66-0.85), the weights give the eye regions man-mouth's blink
+prototypes, whose closed eyes dlib's points call half open.
+
 Prints one JSON object; ``{"skipped": reason}`` when the MediaPipe venv is missing.
 """
 
