@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from facedetail.errors import InputError
-from facedetail.io import Track, atomic_path, open_source, read_track, write_track
+from facedetail.io import (
+    Track,
+    atomic_path,
+    open_source,
+    read_track,
+    write_points,
+    write_track,
+)
 
 
 def test_csv_markers_with_and_without_header(tmp_path):
@@ -68,6 +75,50 @@ def test_track_round_trip(tmp_path):
     np.testing.assert_array_equal(back.found, found)
     np.testing.assert_allclose(back.points[found], points[found])
     assert back.fps == 29.97 and back.frame_size == (480, 640)
+
+
+def test_a_track_keeps_its_scheme_name_and_old_files_read_by_count(tmp_path):
+    points = np.random.default_rng(0).random((3, 70, 2))
+    found = np.ones(3, bool)
+    for suffix in (".npz", ".json"):
+        path = tmp_path / f"t{suffix}"
+        write_points(path, Track(points, found, scheme="dlib68_iris"))
+        assert read_track(path).scheme == "dlib68_iris"
+    # written before names were stored: no name, the count chooses (build: scheme_for)
+    write_track(tmp_path / "old.npz", Track(points[:, :68], found))
+    assert read_track(tmp_path / "old.npz").scheme is None
+    np.savez(tmp_path / "old70.npz", points=points, found=found, fps=np.float64(30))
+    assert read_track(tmp_path / "old70.npz").scheme is None
+    # a CSV file has no place for the name: refused rather than read back as markers
+    with pytest.raises(InputError, match=r"t\.csv: a \.csv file cannot record the point scheme"):
+        write_points(tmp_path / "t.csv", Track(points, found, scheme="dlib68_iris"))
+    assert not (tmp_path / "t.csv").exists()
+    write_points(tmp_path / "d.csv", Track(points[:, :68], found, scheme="dlib68"))  # by count
+
+
+def test_a_scheme_name_that_contradicts_the_point_count_is_refused(tmp_path):
+    points = np.random.default_rng(0).random((2, 68, 2))
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, points=points, found=np.ones(2, bool), fps=np.float64(30), scheme="dlib68_iris")
+    with pytest.raises(
+        InputError,
+        match=r"bad\.npz: scheme dlib68_iris has 70 points per frame, "
+        r"but the points have 68",
+    ):
+        read_track(bad)
+    np.savez(bad, points=points, found=np.ones(2, bool), fps=np.float64(30), scheme="dlib99")
+    with pytest.raises(InputError, match=r"bad\.npz: unknown point scheme 'dlib99'"):
+        read_track(bad)
+    np.savez(bad, points=points, found=np.ones(2, bool), fps=np.float64(30), scheme=np.arange(2))
+    with pytest.raises(InputError, match=r"bad\.npz: not a facedetail track \('scheme' must be"):
+        read_track(bad)
+    doc = {"points": points.tolist(), "scheme": "dlib68_iris"}
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=r"bad\.json: scheme dlib68_iris has 70 points"):
+        read_track(tmp_path / "bad.json")
+    (tmp_path / "bad.json").write_text(json.dumps({"points": points.tolist(), "scheme": 3}))
+    with pytest.raises(InputError, match=r"bad\.json: 'scheme' must be a point scheme's name"):
+        read_track(tmp_path / "bad.json")
 
 
 def test_unknown_and_broken_files(tmp_path):
@@ -139,7 +190,6 @@ from facedetail.io import (  # noqa: E402
     atomic_dir,
     check_output,
     match_frame_size,
-    write_points,
 )
 
 

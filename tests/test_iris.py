@@ -229,3 +229,111 @@ def test_a_real_shut_left_eye_has_no_iris(woman_eyes_frames):
     frame, points = woman_eyes_frames[74]
     _, visible = iris_centres(frame, points)
     assert not visible[1]
+
+
+# ------------------------------------------------------------------ irises as control points
+from facedetail.tracking._iris import (  # noqa: E402
+    GAZE_U_RANGE,
+    GAZE_V_RANGE,
+    IrisTracker,
+    eye_coordinates,
+    from_eye_coordinates,
+    keep_irises_inside,
+    place_irises,
+)
+
+#: A level eye 9 px wide: lids 2 px above and below the corner line at a third and two thirds.
+LEVEL_EYE = np.array([[0, 0], [3, -2], [6, -2], [9, 0], [6, 2], [3, 2]], float)
+LEFT_LEVEL_EYE = np.add(LEVEL_EYE, [20, 0])
+
+
+def _rolled(eye: np.ndarray, angle: float, scale: float, shift) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return eye @ (scale * np.array([[c, s], [-s, c]])) + np.asarray(shift, float)
+
+
+def test_eye_coordinates_are_corner_and_lid_fractions_and_invert():
+    pts = points_with(LEVEL_EYE, LEFT_LEVEL_EYE)
+    # the middle of the upper lid's flat part, a point on the lower lid, the eye's centre
+    irises = np.array([[4.5, -2.0], [26.0, 2.0]])
+    np.testing.assert_allclose(eye_coordinates(pts, irises), [[0.5, 0.0], [6 / 9, 1.0]])
+    rng = np.random.default_rng(3)
+    for _ in range(5):  # any roll, size and place: the coordinates go there and back
+        right = _rolled(LEVEL_EYE, rng.uniform(-0.5, 0.5), rng.uniform(1, 4), rng.uniform(0, 50, 2))
+        left = _rolled(LEVEL_EYE, rng.uniform(-0.5, 0.5), rng.uniform(1, 4), rng.uniform(0, 50, 2))
+        pts = points_with(right, left)
+        local = rng.uniform(0.1, 0.9, (2, 2))
+        np.testing.assert_allclose(eye_coordinates(pts, from_eye_coordinates(pts, local)), local)
+    # the same gaze in a rolled, larger eye is the same coordinates
+    big = points_with(
+        _rolled(LEVEL_EYE, 0.3, 3.0, (40, 40)), _rolled(LEVEL_EYE, 0.3, 3.0, (90, 40))
+    )
+    local = np.array([[0.3, 0.4], [0.3, 0.4]])
+    np.testing.assert_allclose(eye_coordinates(big, from_eye_coordinates(big, local)), local)
+
+
+def test_a_visible_iris_stays_and_one_under_a_lid_is_moved_inside():
+    pts = points_with(LEVEL_EYE, LEFT_LEVEL_EYE)
+    inside = np.array([[4.0, 0.5], [24.5, -0.3]])
+    np.testing.assert_allclose(place_irises(pts, inside), inside)
+    above = np.array([[4.0, -5.0], [30.0, 0.0]])  # over the upper lid; far to the inner corner
+    local = eye_coordinates(pts, place_irises(pts, above))
+    np.testing.assert_allclose(local[0], [4 / 9, GAZE_V_RANGE[0]])
+    np.testing.assert_allclose(local[1], [GAZE_U_RANGE[1], 0.5])
+
+
+def test_a_shut_eye_gets_the_middle_of_its_lid_line():
+    open_right = LEVEL_EYE
+    shut_left = np.add(LEVEL_EYE * [1, 0.05], [20, 1])  # lids 0.2 px apart
+    pts = points_with(open_right, shut_left)
+    centres = np.array([[4.0, 0.5], [np.nan, np.nan]])
+    placed = place_irises(pts, centres, np.array([True, False]))
+    np.testing.assert_allclose(placed[0], [4.0, 0.5])
+    upper, lower = pts[43:45].mean(0), pts[46:48].mean(0)
+    np.testing.assert_allclose(placed[1], (upper + lower) / 2, atol=1e-9)
+    # a centre given for an eye flagged not visible is not used either
+    placed2 = place_irises(pts, np.array([[4.0, 0.5], [21.0, 1.0]]), np.array([True, False]))
+    np.testing.assert_allclose(placed2, placed)
+
+
+def test_smoothing_cannot_leave_an_iris_over_a_lid():
+    pts = np.concatenate([points_with(LEVEL_EYE, LEFT_LEVEL_EYE), [[4, -3], [24, 0.5]]])
+    track = np.stack([pts, np.full_like(pts, np.nan)])
+    out = keep_irises_inside(track)
+    assert np.isnan(out[1]).all()
+    np.testing.assert_array_equal(out[0, :68], pts[:68])
+    np.testing.assert_allclose(out[0, 69], [24, 0.5])
+    assert eye_coordinates(out[0, :68], out[0, 68:])[0, 1] == pytest.approx(GAZE_V_RANGE[0])
+
+
+class _FixedTracker:
+    """A 'dlib68' tracker that returns the same points for every frame (or None)."""
+
+    scheme_name, n_points = "dlib68", 68
+
+    def __init__(self, points):
+        self.points = points
+
+    def __call__(self, frame):
+        return None if self.points is None else self.points.copy()
+
+    def reset(self):
+        pass
+
+
+def test_the_iris_tracker_adds_the_two_irises_to_dlibs_points():
+    left_eye = OPEN_EYE.copy()
+    frame = draw_eye(OPEN_EYE, (58.0, 41.0), IRIS_RADIUS * 48, size=(80, 110))
+    points = points_with(OPEN_EYE, left_eye)  # both outlines on the one drawn eye
+    tracker = IrisTracker(_FixedTracker(points))
+    assert (tracker.n_points, tracker.scheme_name) == (70, "dlib68_iris")
+    out = tracker(frame)
+    assert out.shape == (70, 2)
+    np.testing.assert_array_equal(out[:68], points)
+    np.testing.assert_allclose(out[68], (58.0, 41.0), atol=0.3)
+    shut = draw_eye(OPEN_EYE, None, 0, size=(80, 110))  # no iris: the lid line's middle
+    mid = (OPEN_EYE[1:3].mean(0) + OPEN_EYE[4:6].mean(0)) / 2
+    np.testing.assert_allclose(tracker(shut)[68], mid, atol=1e-9)
+    assert IrisTracker(_FixedTracker(None))(frame) is None
+    with pytest.raises(InputError, match="gaze needs dlib's 68 points"):
+        IrisTracker(IrisTracker(_FixedTracker(points)))

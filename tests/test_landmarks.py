@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from facedetail.landmarks import SCHEME_NAMES, PointScheme, scheme_for
+from facedetail.landmarks import (
+    IRIS_WEIGHT,
+    SCHEME_NAMES,
+    PointScheme,
+    check_scheme_name,
+    layout_points,
+    scheme_for,
+)
 
 
 def test_dlib68_groups_cover_every_point_once():
@@ -33,7 +40,7 @@ def test_a_stable_set_makes_68_points_markers():
     assert scheme.name == "markers" and scheme.stable == (0, 1, 2)
     with pytest.raises(ValueError, match="at least 2 indices in"):
         scheme_for(5, stable=(7,))
-    assert set(SCHEME_NAMES) == {"dlib68", "markers"}
+    assert set(SCHEME_NAMES) == {"dlib68", "dlib68_iris", "markers"}
 
 
 def test_mouth_opening_is_the_inner_lip_gap():
@@ -49,3 +56,42 @@ def test_dlib68_warp_lines_follow_the_contours_and_close_over_the_forehead():
     assert (0, 1) in map(tuple, seg) and (16, 68) in map(tuple, seg)
     assert (74, 0) in map(tuple, seg) and (59, 48) in map(tuple, seg)
     assert seg.max() == 74
+
+
+def test_dlib68_iris_is_chosen_by_its_name_only():
+    assert scheme_for(70).name == "markers"  # 70 markers stay markers
+    scheme = scheme_for(70, name="dlib68_iris")
+    assert scheme.name == "dlib68_iris" and scheme.stable == scheme_for(68).stable
+    assert scheme.irises == (68, 69) and scheme_for(68).irises == ()
+    assert scheme.group("right_iris") == (68,) and scheme.group("mouth") == tuple(range(48, 68))
+    assert scheme.n_extended == 77 and layout_points("dlib68_iris") == 70
+    assert scheme_for(68, name="dlib68").name == "dlib68"
+    assert scheme_for(70, name="markers").name == "markers"
+    assert scheme_for(70, (68, 69, 1), name="dlib68_iris").stable == (68, 69, 1)
+    with pytest.raises(ValueError, match="scheme dlib68_iris has 70 points per frame, but the "):
+        scheme_for(68, name="dlib68_iris")
+    with pytest.raises(ValueError, match="unknown point scheme 'dlib70'"):
+        scheme_for(70, name="dlib70")
+    check_scheme_name("markers", 70)
+    with pytest.raises(ValueError, match="scheme dlib68 has 68 points"):
+        check_scheme_name("dlib68", 70)
+
+
+def test_the_irises_are_no_part_of_the_eye_outlines_or_the_warp_lines():
+    iris, plain = scheme_for(70, name="dlib68_iris"), scheme_for(68)
+    pts = np.random.default_rng(1).random((70, 2)) * 100
+    ext = iris.extend(pts)
+    # the forehead follows the 68 points: the same as dlib68's, appended after the irises
+    np.testing.assert_allclose(ext[70:], plain.extend(pts[:68])[68:])
+    np.testing.assert_array_equal(ext[68:70], pts[68:70])
+    features = iris.inner_features(pts)
+    assert [len(f) for f in features] == [6, 6, 8]
+    for f, g in zip(features, plain.inner_features(pts[:68]), strict=True):
+        np.testing.assert_array_equal(f, g)
+    seg = iris.segments(ext)
+    assert not np.isin(seg, [68, 69]).any()  # Beier–Neely lines: not through the irises
+    assert (16, 70) in map(tuple, seg) and (76, 0) in map(tuple, seg) and seg.max() == 76
+    np.testing.assert_array_equal(iris.outline(ext), np.concatenate([ext[:17], ext[70:]]))
+    w = iris.point_weights
+    assert w.shape == (70,) and (w[:68] == 1).all() and (w[68:] == IRIS_WEIGHT).all()
+    np.testing.assert_array_equal(plain.point_weights, np.ones(68))

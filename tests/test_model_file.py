@@ -275,6 +275,10 @@ def _set(key, value):
         (_set("prototype_frames", [0, 1, 2, 3, 4, 5, 6, -7]), r"integers >= 0"),
         (_set("timings", {"align": float("nan")}), r"timings 'align' is nan"),
         (_set("scheme", {"name": "dlib68", "n_points": 67, "stable": [1, 2]}), r"expected 68"),
+        (
+            _set("scheme", {"name": "dlib68_iris", "n_points": 68, "stable": [1, 2]}),
+            r"m\.fdm: meta scheme dlib68_iris has 68 points, expected 70",
+        ),
         (_set("scheme", {"name": "blob", "n_points": 68, "stable": [1, 2]}), r"scheme name 'blob'"),
         (_set("scheme", {"name": "dlib68", "n_points": 68, "stable": [1, 99]}), r"stable must"),
         (_set("scheme", {"name": "dlib68", "n_points": 68, "stable": [5, 5, 5]}), r"2 distinct"),
@@ -420,3 +424,19 @@ def test_the_texture_option_round_trips(tiny_file, tmp_path):
     assert model.config.texture == "flow"
     save_model(model, tmp_path / "again.fdm")
     assert load_model(tmp_path / "again.fdm").config.texture == "flow"
+
+
+def test_a_gaze_model_keeps_its_scheme_name(tmp_path):
+    """70 points named dlib68_iris read back as dlib68_iris, not as 70 markers."""
+    frames, points, _ = synthetic_clip(16, 128, seed=0)
+    irises = np.stack([points[:, 36:42].mean(1), points[:, 42:48].mean(1)], axis=1)
+    idx = list(range(0, 16, 2))
+    scheme = scheme_for(70, name="dlib68_iris")
+    config = BuildConfig(grid=16, levels=2, max_regions=4)
+    pts = np.concatenate([points, irises], axis=1)[idx]
+    model = build_actor_model([frames[i] for i in idx], pts, scheme, config, frame_indices=idx)
+    save_model(model, tmp_path / "gaze.fdm")
+    back = load_model(tmp_path / "gaze.fdm")
+    assert back.scheme == scheme and back.reference.shape == (77, 2)
+    # the meta's n_points is read with the name: 70 markers stay markers
+    assert _meta(_entries(tmp_path / "gaze.fdm"))["scheme"]["name"] == "dlib68_iris"

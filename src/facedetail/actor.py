@@ -660,9 +660,9 @@ def build_from_track(
     if not track.found.any():
         raise InputError(f"{source.path}: no face found in any of its {len(track.found)} frames")
     try:
-        scheme = scheme_for(track.n_points, track.stable)
+        scheme = scheme_for(track.n_points, track.stable, getattr(track, "scheme", None))
     except ValueError as exc:
-        raise InputError(str(exc)) from None
+        raise InputError(f"{track.source or source.path}: {exc}") from None
     chosen = choose_prototypes(source, track, scheme, choice)
     return build_actor_model(
         source.read(chosen),

@@ -77,6 +77,14 @@ def _outputs(out, inputs: Sequence, suffixes: Sequence[str] | None, what: str) -
     return check_output(out, [i for i in inputs if i], suffixes, what, kind)
 
 
+def _gaze(args) -> bool:
+    """Whether --gaze asks for the irises (its default when not given)."""
+    from .tracking import GAZE_DEFAULT
+
+    gaze = getattr(args, "gaze", None)
+    return GAZE_DEFAULT if gaze is None else gaze == "on"
+
+
 def _source_track(args, source):
     """Points of every frame of ``source``: from --points, or tracked."""
     from .io import read_track
@@ -85,12 +93,16 @@ def _source_track(args, source):
     if getattr(args, "points", None):
         if args.smooth is not None:
             raise InputError("--smooth applies to dlib's tracking, not to the points of --points")
+        if getattr(args, "gaze", None) is not None:
+            raise InputError("--gaze applies to dlib's tracking, not to the points of --points")
         track = align_track(read_track(args.points), source, args.points)
         note = f"{Path(args.points).name} (as given)"
     else:
-        track = track_source(source, args.smooth, progress=_progress(args.quiet))
+        gaze = _gaze(args)
+        track = track_source(source, args.smooth, progress=_progress(args.quiet), gaze=gaze)
         smooth = check_smooth(args.smooth, source.kind)
         note = f"dlib, stabilized along optical flow (--smooth {smooth:g})"
+        note += ", with the irises (--gaze on)" if gaze else ""
     return track, note
 
 
@@ -99,6 +111,11 @@ def cmd_track(args) -> int:
     from .tracking import check_smooth
 
     out = _outputs(args.output, [args.input], (".npz", ".csv", ".json"), "track file")
+    if _gaze(args):
+        from .io import check_points_suffix
+        from .tracking import IrisTracker
+
+        check_points_suffix(out, IrisTracker.scheme_name, IrisTracker.n_points)
     t0 = time.perf_counter()
     source = open_source(args.input)
     smooth = check_smooth(args.smooth, source.kind)
@@ -108,7 +125,7 @@ def cmd_track(args) -> int:
     dt = time.perf_counter() - t0
     print(
         f"{out}: {len(track.found)} frames, {int(track.found.sum())} with a face, "
-        f"{track.n_points} points each"
+        f"{track.n_points} points each ({track.scheme})"
         + (f", stabilized along optical flow (--smooth {smooth:g})" if smooth else "")
         + f"; tracked in {dt:.1f} s ({len(track.found) / dt:.0f} frames/s)"
     )
@@ -199,7 +216,8 @@ def cmd_synthesize(args) -> int:
         points = target_from_file(args.points, args.frame, model)
     else:
         source = open_source(args.source)
-        points, real = track_around(source, args.frame or 0, args.smooth)
+        gaze = bool(model.scheme.irises)  # the model's scheme says which points to track
+        points, real = track_around(source, args.frame or 0, args.smooth, gaze=gaze)
         check_point_count(points, model, str(args.source))
     t0 = time.perf_counter()
     image, sel = Synthesizer(model, settings).synthesize(points, args.mode)
@@ -238,6 +256,8 @@ def cmd_animate(args) -> int:
     if args.side_by_side:
         check_side_by_side(args.drive)
     model = load_model(args.model)
+    from .tracking import gaze_tracker
+
     drive = load_drive(
         args.drive,
         model,
@@ -248,6 +268,8 @@ def cmd_animate(args) -> int:
         pose=args.pose,
         start=args.start,
         end=args.end,
+        # A driving video is tracked with the irises when the model has them.
+        tracker=gaze_tracker(gaze=True) if model.scheme.irises else None,
     )
     _missing(drive.names, drive.found, args.drive, "interpolated")
     synth = Synthesizer(model, settings)

@@ -8,8 +8,9 @@ Wherever a track is accepted, three formats are read, and
 ``.npz``
     A track written by ``facedetail track``: ``points`` (N, P, 2) float,
     ``found`` (N,) bool, ``fps``, ``source`` and, when known,
-    ``frame_size`` (height, width), ``frames`` (N,) and ``stable``.  Points
-    must be finite in every found row.
+    ``frame_size`` (height, width), ``frames`` (N,), ``stable`` and
+    ``scheme`` (the point layout's name, :data:`facedetail.landmarks.SCHEME_NAMES`).
+    Points must be finite in every found row.
 ``.csv``
     UTF-8 (a byte-order mark is allowed), one row per frame,
     ``frame,x0,y0,x1,y1,...`` with the same number of points on every row.
@@ -18,8 +19,8 @@ Wherever a track is accepted, three formats are read, and
     its line and column.  Frame numbers are distinct whole numbers >= 0.
 ``.json``
     ``{"points": [[[x, y], ...], ...], "frames": [...], "stable": [...],
-    "fps": 30, "frame_size": [height, width]}``; only ``points`` is
-    required.  ``frames`` gives the video frame index of every row (distinct
+    "fps": 30, "frame_size": [height, width], "scheme": "dlib68"}``; only
+    ``points`` is required.  ``frames`` gives the video frame index of every row (distinct
     whole numbers >= 0, default 0, 1, 2, ...), ``stable`` the indices of the
     points that do not move with expression, used for pose removal (default:
     all points), ``fps`` is in (0, 1000].  A row of ``points`` may be
@@ -28,8 +29,11 @@ Wherever a track is accepted, three formats are read, and
 
 Coordinates are pixels, x to the right, y down, origin at the top-left
 corner of the top-left pixel's centre, and must lie within ±1e6 pixels.
-Any number of points (at least 3) per frame is accepted: 68 are read as
-dlib's layout, any other count as markers.
+Any number of points (at least 3) per frame is accepted.  A file that names
+its ``scheme`` is read as that layout (a name that contradicts the point count
+is refused); one that does not, as before names were stored, reads 68 points
+as dlib's layout and any other count as markers (a CSV file cannot name its
+scheme, so ``dlib68_iris``'s 70 points are written as ``.npz`` or ``.json``).
 
 Outputs
 -------
@@ -94,6 +98,7 @@ __all__ = [
     "atomic_path",
     "audio_source",
     "check_output",
+    "check_points_suffix",
     "match_frame_size",
     "open_source",
     "read_ahead",
@@ -974,6 +979,10 @@ class Track:
         Indices of the points for pose removal, when the file names them.
     frames : ndarray of int, shape (N,)
         Video frame index of every row.
+    scheme : str or None
+        The point layout's name (:data:`facedetail.landmarks.SCHEME_NAMES`) when the
+        tracker or the file names it; None: chosen by the point count
+        (:func:`facedetail.landmarks.scheme_for`).
     """
 
     points: np.ndarray
@@ -983,6 +992,7 @@ class Track:
     source: str = ""
     stable: tuple[int, ...] | None = None
     frames: np.ndarray | None = None
+    scheme: str | None = None
 
     def __post_init__(self) -> None:
         if self.frames is None:
@@ -1207,6 +1217,19 @@ def _json_extras(doc: dict, n_points: int, path: Path):
     return float(fps), stable, frame_size
 
 
+def _scheme_entry(value, n_points: int, path: Path) -> str:
+    """A stored scheme name, checked against the point count (InputError naming the file)."""
+    from .landmarks import check_scheme_name
+
+    if not isinstance(value, str):
+        raise InputError(f"{path}: 'scheme' must be a point scheme's name, got {value!r:.40}")
+    try:
+        check_scheme_name(value, n_points)
+    except ValueError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    return value
+
+
 def _read_json(path: Path) -> Track:
     text = _read_text(path, "JSON")
     try:
@@ -1223,7 +1246,10 @@ def _read_json(path: Path) -> Track:
     frames = _json_frames(doc, rows, path)
     points, found = _json_points(rows, frames, path)
     fps, stable, frame_size = _json_extras(doc, points.shape[1], path)
-    return Track(points, found, fps, frame_size, source=str(path), frames=frames, stable=stable)
+    scheme = _scheme_entry(doc["scheme"], points.shape[1], path) if "scheme" in doc else None
+    return Track(
+        points, found, fps, frame_size, str(path), stable=stable, frames=frames, scheme=scheme
+    )
 
 
 def _read_npz(path: Path) -> Track:
@@ -1289,9 +1315,15 @@ def _read_npz(path: Path) -> Track:
         if src.shape != () or src.dtype.kind != "U":
             raise fail("'source' must be a string")
         source = str(src)
+    scheme = None
+    if "scheme" in entries:
+        sc = entries["scheme"]
+        if sc.shape != () or sc.dtype.kind != "U":
+            raise fail("'scheme' must be a string")
+        scheme = _scheme_entry(str(sc), points.shape[1], path)
     points = points.astype(np.float64)
     _check_points(points, path, frames, found)
-    return Track(points, found, float(fps), frame_size, source, stable, frames)
+    return Track(points, found, float(fps), frame_size, source, stable, frames, scheme)
 
 
 def read_track(path: str | os.PathLike) -> Track:
@@ -1399,8 +1431,35 @@ def write_track(path: str | os.PathLike, track: Track) -> None:
         arrays["frame_size"] = np.array(track.frame_size, dtype=np.int64)
     if track.stable is not None:
         arrays["stable"] = np.array(track.stable, dtype=np.int64)
+    if track.scheme is not None:
+        arrays["scheme"] = np.str_(track.scheme)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(fh, **arrays)
+
+
+def check_points_suffix(path: str | os.PathLike, scheme: str | None, n_points: int) -> None:
+    """Refuse a ``.csv`` output for points whose scheme their count would not choose.
+
+    A CSV file cannot store the scheme's name, and 70 ``dlib68_iris`` points read
+    back from one would be markers.  Called before any work (and by :func:`write_points`).
+
+    Example
+    -------
+    >>> try:
+    ...     check_points_suffix("t.csv", "dlib68_iris", 70)
+    ... except InputError as exc:
+    ...     print(str(exc)[:52])
+    t.csv: a .csv file cannot record the point scheme dl
+    """
+    from .landmarks import scheme_for
+
+    if scheme is None or Path(path).suffix.lower() != ".csv":
+        return
+    if scheme_for(n_points).name != scheme:
+        raise InputError(
+            f"{path}: a .csv file cannot record the point scheme {scheme} (it would read back "
+            f"as {scheme_for(n_points).name}): write .npz or .json"
+        )
 
 
 def write_points(path: str | os.PathLike, track: Track) -> None:
@@ -1409,7 +1468,9 @@ def write_points(path: str | os.PathLike, track: Track) -> None:
     CSV and JSON hold the found frames only, coordinates to 3 decimals:
     CSV ``frame,x0,y0,...`` (frame ``%d``, coordinates ``%.3f``); JSON
     ``{"frames", "fps", "points"}`` plus ``frame_size`` when known and
-    ``stable`` when set.  :func:`read_track` reads every one back.
+    ``stable`` and ``scheme`` when set.  :func:`read_track` reads every one back.
+    A CSV file has no place for a scheme name, so a track whose scheme its
+    point count would not choose (:func:`check_points_suffix`) is refused.
 
     Example
     -------
@@ -1426,6 +1487,7 @@ def write_points(path: str | os.PathLike, track: Track) -> None:
         return
     if suffix not in TRACK_SUFFIXES:
         raise InputError(f"{path}: the track file must end in {', '.join(TRACK_SUFFIXES)}")
+    check_points_suffix(path, track.scheme, track.n_points)
     rows = np.flatnonzero(track.found)
     frames = np.asarray(track.frames)[rows]
     with atomic_path(path) as tmp:
@@ -1439,6 +1501,8 @@ def write_points(path: str | os.PathLike, track: Track) -> None:
                 doc["frame_size"] = [int(v) for v in track.frame_size]
             if track.stable is not None:
                 doc["stable"] = [int(i) for i in track.stable]
+            if track.scheme is not None:
+                doc["scheme"] = track.scheme
             tmp.write_text(json.dumps(doc))
         else:
             header = "frame," + ",".join(f"x{i},y{i}" for i in range(track.n_points))

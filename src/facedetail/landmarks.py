@@ -1,11 +1,20 @@
 """What the control points mean: stable points, contour lines, the face outline.
 
-Two schemes exist.  ``dlib68`` is the 68-point iBUG layout that dlib's
+Three schemes exist.  ``dlib68`` is the 68-point iBUG layout that dlib's
 predictor returns: its stable points (eye corners, nose) drive pose removal,
 its contours (jaw, brows, nose, eyes, lips) give the Beier–Neely line pairs,
 and seven forehead points are added, placed rigidly from the eyes (68 points
 stop at the brows), so that the face mask reaches over the forehead and the
 forehead stretches between the moving brows and a still hairline.
+
+``dlib68_iris`` is ``dlib68`` with the two iris centres appended (68: the
+subject's right iris, inside points 36-41; 69: the left, inside 42-47), in
+their own ``irises`` group: gaze as control points.  They are vertices of the
+piecewise-affine mesh and take part in the weights, but they are not part of
+the eye outlines (the inner-feature polygons) nor of the Beier–Neely line
+chains.  It has 70 points, a count that marker files can have too, so it is
+only ever chosen by its name (stored in track and model files), never by the
+count.
 
 ``markers`` is any other set of points (a user's mocap markers, say): the
 stable points are the ones the marker file names, all points otherwise; the
@@ -20,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, Delaunay
 
-__all__ = ["SCHEME_NAMES", "PointScheme", "scheme_for"]
+__all__ = ["SCHEME_NAMES", "PointScheme", "check_scheme_name", "layout_points", "scheme_for"]
 
 _DLIB_CHAINS: tuple[tuple[int, ...], ...] = (
     tuple(range(0, 17)),  # jaw
@@ -51,6 +60,13 @@ _DLIB_GROUPS: dict[str, tuple[int, ...]] = {
     "inner_lips": tuple(range(60, 68)),
     "mouth": tuple(range(48, 68)),
 }
+#: dlib68_iris: dlib68's groups, and the two iris centres appended after its 68 points.
+_IRIS_GROUPS: dict[str, tuple[int, ...]] = {
+    **_DLIB_GROUPS,
+    "right_iris": (68,),
+    "left_iris": (69,),
+    "irises": (68, 69),
+}
 #: dlib68's upper and lower inner-lip midpoints (the mouth opening is their distance).
 _DLIB_LIP_GAP = (62, 66)
 # Forehead points as (along the eye line, up) in units of the eye distance,
@@ -66,6 +82,9 @@ _FOREHEAD = np.array(
         (-1.05, 0.55),
     ]
 )
+#: Weight of each iris centre in eq 12 (:attr:`PointScheme.point_weights`), against 1 for
+#: every other point.
+IRIS_WEIGHT = 1.0
 #: A marker set's face outline is its convex hull, enlarged by this factor about its centre
 #: (markers sit on the skin, not at its edge).
 _HULL_GROWTH = 1.08
@@ -83,6 +102,7 @@ class _Layout:
     outline: tuple[int, ...] | None  # face outline before the derived points (None: hull)
     inner: tuple[str, ...]  # groups that are not skin (eyes, mouth opening)
     lip_gap: tuple[int, int] | None
+    by_count: bool = True  # chosen for its point count when no name is given
 
 
 _LAYOUTS: dict[str, _Layout] = {
@@ -96,6 +116,17 @@ _LAYOUTS: dict[str, _Layout] = {
         inner=("right_eye", "left_eye", "inner_lips"),
         lip_gap=_DLIB_LIP_GAP,
     ),
+    "dlib68_iris": _Layout(
+        n_points=70,
+        stable=_DLIB_STABLE,
+        groups=_IRIS_GROUPS,
+        chains=_DLIB_CHAINS,
+        forehead=_FOREHEAD,
+        outline=tuple(range(17)),
+        inner=("right_eye", "left_eye", "inner_lips"),
+        lip_gap=_DLIB_LIP_GAP,
+        by_count=False,  # 70 points are as often a marker set
+    ),
 }
 #: The known scheme names: the named layouts, and "markers" for any other point set.
 SCHEME_NAMES: tuple[str, ...] = (*_LAYOUTS, "markers")
@@ -108,7 +139,7 @@ class PointScheme:
     Attributes
     ----------
     name : str
-        ``"dlib68"`` or ``"markers"``.
+        One of :data:`SCHEME_NAMES`: ``"dlib68"``, ``"dlib68_iris"`` or ``"markers"``.
     n_points : int
         Control points per frame, as tracked or read from a file.
     stable : tuple of int
@@ -138,6 +169,23 @@ class PointScheme:
     def group(self, name: str) -> tuple[int, ...]:
         """The indices of a named group, or all points when the scheme has no such group."""
         return self.groups.get(name, tuple(range(self.n_points)))
+
+    @property
+    def irises(self) -> tuple[int, ...]:
+        """Indices of the iris centres (right, left), or ``()`` for a scheme without gaze."""
+        return self.groups.get("irises", ())
+
+    @property
+    def point_weights(self) -> np.ndarray:
+        """Weight of every control point in eq 12's least squares, shape (n_points,).
+
+        1 for every point but the iris centres, which get :data:`IRIS_WEIGHT`: gaze
+        moves them a few pixels where a smile moves the lips tens, so at weight 1
+        they would hardly choose a prototype.
+        """
+        w = np.ones(self.n_points)
+        w[list(self.irises)] = IRIS_WEIGHT
+        return w
 
     @property
     def n_extended(self) -> int:
@@ -239,30 +287,99 @@ class PointScheme:
         return np.linalg.norm(points[..., bottom, :] - points[..., top, :], axis=-1)
 
 
-def scheme_for(n_points: int, stable: tuple[int, ...] | None = None) -> PointScheme:
+def layout_points(name: str) -> int | None:
+    """Points per frame of a named layout; None for ``markers`` (any count) or an unknown name.
+
+    Examples
+    --------
+    >>> layout_points("dlib68_iris"), layout_points("markers")
+    (70, None)
+    """
+    layout = _LAYOUTS.get(name)
+    return layout.n_points if layout else None
+
+
+def check_scheme_name(name: str, n_points: int) -> None:
+    """Refuse a scheme name that is unknown or does not fit ``n_points`` points per frame.
+
+    Files store the name beside the points; a name that contradicts the count
+    is a damaged or hand-edited file, and reading it either way would give the
+    points a wrong meaning.
+
+    Raises
+    ------
+    ValueError
+        With a message saying what is wrong (callers add the file's name).
+
+    Examples
+    --------
+    >>> check_scheme_name("dlib68_iris", 70)
+    >>> check_scheme_name("dlib68_iris", 68)
+    Traceback (most recent call last):
+    ...
+    ValueError: scheme dlib68_iris has 70 points per frame, but the points have 68
+    """
+    if name not in SCHEME_NAMES:
+        raise ValueError(f"unknown point scheme {name!r} (known: {', '.join(SCHEME_NAMES)})")
+    layout = _LAYOUTS.get(name)
+    if layout is not None and layout.n_points != n_points:
+        raise ValueError(
+            f"scheme {name} has {layout.n_points} points per frame, but the points have {n_points}"
+        )
+
+
+def scheme_for(
+    n_points: int, stable: tuple[int, ...] | None = None, name: str | None = None
+) -> PointScheme:
     """The scheme for ``n_points`` control points per frame.
 
     Parameters
     ----------
     n_points : int
-        68 selects ``dlib68``; any other count (at least 3) ``markers``.
+        Without ``name``: 68 selects ``dlib68``; any other count (at least 3)
+        ``markers`` (``dlib68_iris`` is never chosen by its count).
     stable : tuple of int, optional
-        Indices of the points to fit the head pose on (``markers`` only;
-        default: all points).
+        Indices of the points to fit the head pose on (default: the layout's,
+        all points for ``markers``).  Without ``name``, giving them selects
+        ``markers``, as a marker file that names its stable points is one.
+    name : str, optional
+        The scheme's name (:data:`SCHEME_NAMES`), as a track or model file stores it.
 
     Returns
     -------
     PointScheme
+
+    Raises
+    ------
+    ValueError
+        For fewer than 3 points, bad stable indices, or a name that is unknown
+        or contradicts ``n_points`` (:func:`check_scheme_name`).
+
+    Examples
+    --------
+    >>> scheme_for(70).name, scheme_for(70, name="dlib68_iris").group("irises")
+    ('markers', (68, 69))
     """
     if n_points < 3:
         raise ValueError(f"need at least 3 control points per frame, got {n_points}")
-    if stable is None:
-        for name, layout in _LAYOUTS.items():
-            if layout.n_points == n_points:
-                return PointScheme(name, n_points, layout.stable)
+    if name is not None:
+        check_scheme_name(name, n_points)
+        layout = _LAYOUTS.get(name)
+        if layout is not None:
+            chosen = layout.stable if stable is None else tuple(int(i) for i in stable)
+            _check_stable(chosen, n_points)
+            return PointScheme(name, n_points, chosen)
+    elif stable is None:
+        for key, layout in _LAYOUTS.items():
+            if layout.by_count and layout.n_points == n_points:
+                return PointScheme(key, n_points, layout.stable)
     if stable is None:
         stable = tuple(range(n_points))
     stable = tuple(int(i) for i in stable)
+    _check_stable(stable, n_points)
+    return PointScheme("markers", n_points, stable)
+
+
+def _check_stable(stable: tuple[int, ...], n_points: int) -> None:
     if len(stable) < 2 or min(stable) < 0 or max(stable) >= n_points:
         raise ValueError(f"stable point indices must be at least 2 indices in [0, {n_points - 1}]")
-    return PointScheme("markers", n_points, stable)

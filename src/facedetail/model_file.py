@@ -42,7 +42,7 @@ from . import __version__
 from .actor import ActorModel, BuildConfig
 from .errors import InputError
 from .io import atomic_path
-from .landmarks import PointScheme
+from .landmarks import SCHEME_NAMES, PointScheme, check_scheme_name, layout_points
 from .pyramid import SteerablePyramid
 
 __all__ = [
@@ -74,7 +74,7 @@ IMAGE_RANGE = (-0.5, 1.5)
 COORDINATE_RANGE = 10.0
 
 _FORMAT = "facedetail-actor-model"
-_SCHEMES = ("dlib68", "markers")
+_SCHEMES = SCHEME_NAMES
 _META_FIELDS = ("source", "prototype_names", "prototype_frames", "frame_size", "box", "timings")
 #: Required meta keys and their JSON types (``int`` excludes ``bool``).
 _META_TYPES: dict[str, type | tuple[type, ...]] = {
@@ -473,8 +473,12 @@ def _check_scheme(name: str, scheme: dict) -> PointScheme:
             f"{name}: meta scheme n_points is {_short(n_points)}, "
             f"expected an integer in 3..{MAX_POINTS}"
         )
-    if kind == "dlib68" and n_points != 68:
-        raise InputError(f"{name}: meta scheme dlib68 has {n_points} points, expected 68")
+    try:
+        check_scheme_name(kind, n_points)
+    except ValueError:
+        raise InputError(
+            f"{name}: meta scheme {kind} has {n_points} points, expected {layout_points(kind)}"
+        ) from None
     if (
         not isinstance(stable, list)
         or len(stable) > MAX_POINTS

@@ -48,6 +48,17 @@ def _smooth_rows():
     return [("--smooth", text, {"type": float, "metavar": "S"})]
 
 
+def _gaze_rows():
+    from .tracking import GAZE_DEFAULT
+
+    text = (
+        "also find each eye's iris and carry it as two more control points (the dlib68_iris "
+        f"layout), so that the synthesized eyes look where the tracked ones do (default "
+        f"{'on' if GAZE_DEFAULT else 'off'})"
+    )
+    return [("--gaze", text, {"choices": ("on", "off")})]
+
+
 def _synthesis_rows():
     from typing import get_args
 
@@ -124,6 +135,7 @@ def _build_rows():
             {"metavar": "FILE"},
         ),
         *_smooth_rows(),
+        *_gaze_rows(),
         (
             "--prototypes",
             f"prototypes to choose automatically, 3 to {MAX_PROTOTYPES}",
@@ -265,7 +277,7 @@ COMMANDS = {
         "track facial landmarks in a video or image folder",
         "INPUT",
         "track file to write (.npz, .csv or .json)",
-        _smooth_rows,
+        lambda: _smooth_rows() + _gaze_rows(),
     ),
     "build": (
         "build an actor model from a video or image folder",
@@ -362,7 +374,7 @@ def parser() -> argparse.ArgumentParser:
             c.add_argument("-o", "--output", required=True, help=output)
         _table(c, rows())
         c.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
-        c.set_defaults(points=None)
+        c.set_defaults(points=None, gaze=None)
     return p
 
 

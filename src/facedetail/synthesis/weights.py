@@ -13,6 +13,12 @@ squared miss of 1 px²).  They share the formulation here: centring, ridge,
 the solver loop, the projection back onto the simplex, and the loop over
 point sets.
 
+Every point may carry a weight in the least squares (``point_weights``,
+:attr:`facedetail.landmarks.PointScheme.point_weights`): its two coordinates'
+rows of ``A`` and ``b`` are multiplied by the weight's square root, so that a
+point of weight 2 counts as two points there.  The reported misses stay the
+plain RMS distance in pixels.
+
 Example
 -------
 >>> import numpy as np
@@ -89,7 +95,9 @@ def _onto_simplex(w: np.ndarray) -> np.ndarray:
     return w / w.sum(axis=-1, keepdims=True)
 
 
-def simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def simplex_least_squares(
+    a: np.ndarray, b: np.ndarray, row_weights: np.ndarray | None = None
+) -> np.ndarray:
     """``argmin ||a w - b||²`` subject to ``sum(w) = 1, w >= 0`` (eq 12).
 
     Parameters
@@ -98,6 +106,8 @@ def simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         Columns are the prototypes' control-point vectors.
     b : ndarray, shape (m,)
         The target's control-point vector.
+    row_weights : ndarray, shape (m,), optional
+        Weight of every row's squared miss (default: all 1).
 
     Returns
     -------
@@ -113,6 +123,9 @@ def simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     n = a.shape[1]
     a, b = _centred(a, b)
+    if row_weights is not None:
+        root = np.sqrt(np.asarray(row_weights, dtype=np.float64))
+        a, b = a * root[:, None], b * root
     p = a.T @ a
     p += np.eye(n) * _ridge(p)
     q = -a.T @ b
@@ -151,7 +164,9 @@ def _simplex_qp(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return _onto_simplex(np.asarray(x))
 
 
-def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
+def solve_temporal(
+    a: np.ndarray, b: np.ndarray, lam: float, row_weights: np.ndarray | None = None
+) -> np.ndarray:
     """The banded QP of eq 13-15 for one point set, all frames at once.
 
     One sparse QP over the ``T x n`` weights, solved by piqp (clarabel if piqp
@@ -165,6 +180,9 @@ def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
         Every frame's control-point vector.
     lam : float
         Smoothness weight λ >= 0.
+    row_weights : ndarray, shape (m,), optional
+        Weight of every row's squared miss (default: all 1; ``m`` still divides
+        the data term).
 
     Returns
     -------
@@ -183,6 +201,9 @@ def solve_temporal(a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
     t, n = b.shape[0], a.shape[1]
     m = a.shape[0]
     a, b = _centred(a, b)
+    if row_weights is not None:
+        root = np.sqrt(np.asarray(row_weights, dtype=np.float64))
+        a, b = a * root[:, None], b * root
     ata = a.T @ a / m
     data = sp.kron(sp.eye(t), sp.csc_matrix(ata + _ridge(ata, lam) * np.eye(n)))
     if t > 1 and lam > 0:
@@ -206,17 +227,36 @@ def rms_miss(a: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(((blend - b) ** 2).reshape(*b.shape[:-1], -1, 2).sum(-1).mean(-1))
 
 
+def _rows(point_weights: np.ndarray | None, idx: np.ndarray) -> np.ndarray | None:
+    """The weights of a point set's coordinate rows (x, y of each point), or None for all 1."""
+    if point_weights is None:
+        return None
+    w = np.asarray(point_weights, dtype=np.float64)[np.asarray(idx)]
+    return None if (w == 1.0).all() else np.repeat(w, 2)
+
+
+def _check_point_weights(point_weights, n_points: int) -> np.ndarray | None:
+    if point_weights is None:
+        return None
+    w = np.asarray(point_weights, dtype=np.float64)
+    if w.shape != (n_points,) or not (np.isfinite(w).all() and (w > 0).all()):
+        raise ValueError(f"point_weights must be {n_points} positive numbers, got shape {w.shape}")
+    return w
+
+
 def _per_set(
     protos: np.ndarray,
     sets: Sequence[np.ndarray],
     points: np.ndarray,
-    solve: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    solve: Callable[[np.ndarray, np.ndarray, np.ndarray | None], np.ndarray],
     progress: Progress | None = None,
+    point_weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``solve(a, b)`` on every point set; weights and misses stacked on axis -2 / -1.
+    """``solve(a, b, row_weights)`` on every point set; weights and misses on axis -2 / -1.
 
     ``points`` is one frame (P, 2) or a clip (T, P, 2); ``a`` is the set's
-    prototype matrix (m, n), ``b`` the set's target vector(s) (m,) or (T, m).
+    prototype matrix (m, n), ``b`` the set's target vector(s) (m,) or (T, m),
+    ``row_weights`` the set's points' weights, one per coordinate (m,), or None.
     """
     loop: Iterable = range(len(sets)) if progress is None else progress(range(len(sets)), "weights")
     weights, misses = [], []
@@ -224,14 +264,17 @@ def _per_set(
         idx = sets[s]
         a = protos[:, idx].reshape(len(protos), -1).T
         b = points[..., idx, :].reshape(*points.shape[:-2], -1)
-        w = solve(a, b)
+        w = solve(a, b, _rows(point_weights, idx))
         weights.append(w)
         misses.append(rms_miss(a, w, b))
     return np.stack(weights, axis=-2), np.stack(misses, axis=-1)
 
 
 def frame_weights(
-    protos: np.ndarray, sets: Sequence[np.ndarray], target: np.ndarray
+    protos: np.ndarray,
+    sets: Sequence[np.ndarray],
+    target: np.ndarray,
+    point_weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq 12 on every point set for one frame.
 
@@ -242,6 +285,8 @@ def frame_weights(
     sets : sequence of int arrays
         Indices of every point set (one per region, or one of all points).
     target : ndarray, shape (P, 2)
+    point_weights : ndarray, shape (P,), optional
+        Weight of every point's squared miss (default: all 1).
 
     Returns
     -------
@@ -257,7 +302,8 @@ def frame_weights(
     >>> w.round(6), miss.round(6)
     (array([[0.5, 0.5]]), array([0.]))
     """
-    return _per_set(protos, sets, target, simplex_least_squares)
+    pw = _check_point_weights(point_weights, protos.shape[1])
+    return _per_set(protos, sets, target, simplex_least_squares, point_weights=pw)
 
 
 class FrameWeights:
@@ -273,6 +319,8 @@ class FrameWeights:
     ----------
     protos : ndarray, shape (n, P, 2)
     sets : sequence of int arrays
+    point_weights : ndarray, shape (P,), optional
+        Weight of every point's squared miss (default: all 1).
 
     Example
     -------
@@ -283,28 +331,39 @@ class FrameWeights:
     array([[0.5, 0.5]])
     """
 
-    def __init__(self, protos: np.ndarray, sets: Sequence[np.ndarray]) -> None:
+    def __init__(
+        self,
+        protos: np.ndarray,
+        sets: Sequence[np.ndarray],
+        point_weights: np.ndarray | None = None,
+    ) -> None:
         n = len(protos)
+        pw = _check_point_weights(point_weights, protos.shape[1])
         self._sets = [np.asarray(idx) for idx in sets]
         self._n = n
-        self._a, self._centre, self._p = [], [], []
+        self._a, self._wa, self._centre, self._p, self._root = [], [], [], [], []
         for idx in self._sets:
             a = protos[:, idx].reshape(n, -1).T
             centre = a.mean(axis=1)
             a = a - centre[:, None]
-            p = a.T @ a
+            rows = _rows(pw, idx)
+            root = None if rows is None else np.sqrt(rows)
+            wa = a if root is None else a * root[:, None]
+            p = wa.T @ wa
             p += np.eye(n) * _ridge(p)
             self._a.append(a)
+            self._wa.append(wa)
             self._centre.append(centre)
             self._p.append(p)
+            self._root.append(root)
 
     def __call__(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Weights (S, n) and RMS misses (S,) for one frame's points ``target`` (P, 2)."""
         weights, misses = np.empty((len(self._sets), self._n)), np.empty(len(self._sets))
         for s, idx in enumerate(self._sets):
-            a = self._a[s]
+            a, root = self._a[s], self._root[s]
             b = target[idx].reshape(-1) - self._centre[s]
-            w = _simplex_qp(self._p[s], -a.T @ b)
+            w = _simplex_qp(self._p[s], -self._wa[s].T @ (b if root is None else b * root))
             weights[s] = w
             misses[s] = rms_miss(a, w, b)
         return weights, misses
@@ -316,6 +375,7 @@ def clip_weights(
     targets: np.ndarray,
     lam: float,
     progress: Progress | None = None,
+    point_weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq 13-15 on every point set for a whole clip (λ = 0: eq 12 frame by frame).
 
@@ -328,6 +388,8 @@ def clip_weights(
         Smoothness weight λ >= 0.
     progress : callable, optional
         Wraps the loop over point sets.
+    point_weights : ndarray, shape (P,), optional
+        Weight of every point's squared miss (default: all 1).
 
     Returns
     -------
@@ -346,9 +408,10 @@ def clip_weights(
     if lam < 0:
         raise ValueError(f"lambda must not be negative, got {lam}")
 
-    def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def solve(a: np.ndarray, b: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
         if lam == 0:
-            return np.stack([simplex_least_squares(a, bt) for bt in b])
-        return solve_temporal(a, b, lam)
+            return np.stack([simplex_least_squares(a, bt, rows) for bt in b])
+        return solve_temporal(a, b, lam, rows)
 
-    return _per_set(protos, sets, targets, solve, progress)
+    pw = _check_point_weights(point_weights, protos.shape[1])
+    return _per_set(protos, sets, targets, solve, progress, pw)

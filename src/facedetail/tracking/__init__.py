@@ -1,7 +1,9 @@
 """Tracking stage: control points for every frame of a clip.
 
 A :class:`Tracker` turns one RGB frame into control points (or None where it
-finds no face); :class:`DlibTracker` is dlib's 68-point predictor.
+finds no face); :class:`DlibTracker` is dlib's 68-point predictor, and
+:class:`IrisTracker` adds the two iris centres to its points (the
+``dlib68_iris`` layout: gaze as control points, ``gaze=True`` below).
 :func:`track_frames` runs a tracker through a sequence and, for video,
 stabilizes the points along their optical flow (:func:`smooth_track`);
 :func:`track_source` does it for a whole :class:`~facedetail.io.FrameSource`,
@@ -25,16 +27,20 @@ import numpy as np
 from .._types import Progress, no_progress
 from ..errors import InputError
 from ._dlib import DlibTracker
+from ._iris import IrisTracker
 from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smooth_track
 
 __all__ = [
     "DEFAULT_SMOOTH",
+    "GAZE_DEFAULT",
     "MAX_SMOOTH",
     "OUTSIDE_TOLERANCE",
     "DlibTracker",
+    "IrisTracker",
     "Tracker",
     "align_track",
     "check_smooth",
+    "gaze_tracker",
     "inside_frame",
     "interpolate_missing",
     "landmark_flow",
@@ -48,6 +54,8 @@ __all__ = [
 #: 2·sqrt(S) frames (60 at 1000); beyond that the path is the flow alone and the
 #: tridiagonal system loses precision.
 MAX_SMOOTH = 1000.0
+#: Whether ``track``, ``build`` and ``evaluate`` find the irises when ``--gaze`` is not given.
+GAZE_DEFAULT = False
 #: Frames on each side of a chosen frame that ``track_around`` tracks for stabilization.
 AROUND = 7
 
@@ -72,6 +80,9 @@ class Tracker(Protocol):
 
     def reset(self) -> None:
         """Forget any state carried from frame to frame."""
+
+    # Optional: ``finish(points) -> points``, applied to the whole track after smoothing
+    # (:class:`IrisTracker` moves its irises back inside the eyes there).
 
 
 #: How far, as a fraction of the face's size, points may lie outside the frame and the face
@@ -184,7 +195,27 @@ def track_frames(
     if smooth:
         motion, motion_ok = (np.stack(m) for m in zip(*motions, strict=True))
         points = smooth_track(points, found, motion, motion_ok, smooth)
+        finish = getattr(tracker, "finish", None)
+        if finish is not None:
+            points = finish(points)
     return points, found
+
+
+def gaze_tracker(tracker: Tracker | None = None, gaze: bool = False) -> Tracker:
+    """The tracker to use: ``tracker`` (a new :class:`DlibTracker` by default), with irises.
+
+    With ``gaze`` a tracker without irises is wrapped in :class:`IrisTracker`; one that
+    has them already is used as it is.
+
+    Examples
+    --------
+    >>> gaze_tracker(gaze=True).scheme_name  # doctest: +SKIP
+    'dlib68_iris'
+    """
+    tracker = tracker or DlibTracker()
+    if gaze and tracker.scheme_name != IrisTracker.scheme_name:
+        tracker = IrisTracker(tracker)
+    return tracker
 
 
 class _Flow:
@@ -209,6 +240,7 @@ def track_source(
     tracker: Tracker | None = None,
     progress: Progress | None = None,
     ahead: int | None = None,
+    gaze: bool = False,
 ):
     """Track every frame of a video or image folder.
 
@@ -227,12 +259,15 @@ def track_source(
     ahead : int, optional
         Frames decoded ahead of the tracker (default :data:`facedetail.io.AHEAD`;
         0: decode in this thread).
+    gaze : bool
+        Add the iris centres (:class:`IrisTracker`, scheme ``dlib68_iris``).
 
     Returns
     -------
     Track
         Points of every frame (NaN and ``found`` False where no whole face),
-        with the source's fps, frame size and resolved path.
+        with the source's fps, frame size and resolved path, and the tracker's
+        scheme name.
 
     Examples
     --------
@@ -242,20 +277,27 @@ def track_source(
     from ..io import AHEAD, Track, read_ahead
 
     strength = check_smooth(smooth, source.kind)
+    tracker = gaze_tracker(tracker, gaze)
     wrap = progress or no_progress
     with read_ahead(source.iter_frames(), AHEAD if ahead is None else ahead) as decoded:
         frames = wrap(decoded, "track", total=len(source))
         points, found = track_frames(frames, tracker, smooth=strength)
-    return Track(points, found, source.fps, source.size, _resolved(source.path))
+    path = _resolved(source.path)
+    return Track(points, found, source.fps, source.size, path, scheme=tracker.scheme_name)
 
 
 def track_around(
-    source, index: int, smooth: float | None = None, tracker: Tracker | None = None
+    source,
+    index: int,
+    smooth: float | None = None,
+    tracker: Tracker | None = None,
+    gaze: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Points of one frame, stabilized over the frames around it.
 
     Stabilizing needs the neighbours, so the :data:`AROUND` frames on each side
-    are tracked too (just the one frame when ``smooth`` is 0).
+    are tracked too (just the one frame when ``smooth`` is 0).  ``gaze`` adds
+    the iris centres (:class:`IrisTracker`).
 
     Returns
     -------
@@ -275,7 +317,7 @@ def track_around(
     if not strength:
         lo, hi = index, index + 1
     frames = source.read(list(range(lo, hi)))
-    points, found = track_frames(frames, tracker, smooth=strength)
+    points, found = track_frames(frames, gaze_tracker(tracker, gaze), smooth=strength)
     if not found[index - lo]:
         raise InputError(f"{source.path}: no whole face in frame {index}")
     return points[index - lo], frames[index - lo]
@@ -318,7 +360,8 @@ def align_track(track, source, path: str | Path):
     found = np.zeros(len(source), bool)
     points[frames] = np.where(track.found[:, None, None], track.points, np.nan)
     found[frames] = track.found
-    return Track(points, found, source.fps, source.size, _resolved(source.path), track.stable)
+    path = _resolved(source.path)
+    return Track(points, found, source.fps, source.size, path, track.stable, scheme=track.scheme)
 
 
 #: A point that leaves its path by more than this many face sizes (the RMS distance of the

@@ -39,14 +39,22 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = [
+    "GAZE_U_RANGE",
+    "GAZE_V_RANGE",
     "IRIS_RADIUS",
     "MIN_CONTRAST",
     "MIN_COVER",
     "PATCH_EYE_WIDTH",
+    "SHUT_EYE",
     "IrisEstimate",
+    "IrisTracker",
+    "eye_coordinates",
+    "from_eye_coordinates",
     "iris_centres",
     "iris_track",
+    "keep_irises_inside",
     "measure_irises",
+    "place_irises",
 ]
 
 #: The eye contours of the iBUG 68-point layout: the subject's right eye (image left)
@@ -334,3 +342,259 @@ def iris_track(
     if count != n:
         raise InputError(f"{count} frames for {n} rows of points")
     return centres, visible
+
+
+# ------------------------------------------------------------------ irises as control points
+#: The lids of each eye in dlib's layout: (outer-to-inner corner pair, upper lid, lower lid),
+#: every lid listed from the corner the eye's ``u`` axis starts at (image left) to the other.
+_LIDS: tuple[tuple[tuple[int, int], tuple[int, int], tuple[int, int]], ...] = (
+    ((36, 39), (37, 38), (41, 40)),
+    ((42, 45), (43, 44), (47, 46)),
+)
+#: Where an iris control point may lie in its eye's coordinates (:func:`eye_coordinates`):
+#: ``u`` along the corners, ``v`` from the upper lid (0) to the lower (1).  The margins keep
+#: the point off the outline, so that the triangles of the warp mesh around it keep an area
+#: and their orientation while the lids move (an iris centre half under the upper lid, as
+#: the detector finds in a squint, would otherwise lie above the upper lid's points).
+GAZE_U_RANGE = (0.15, 0.85)
+GAZE_V_RANGE = (0.2, 0.8)
+#: The eye coordinates of an iris that is not visible (a shut eye): the middle of the lid
+#: line, between the upper and the lower lid's midpoints.
+SHUT_EYE = (0.5, 0.5)
+
+
+def _eye_frames(points: np.ndarray):
+    """Per eye: the corner c0, the along and across unit vectors and the width, (..., 2)."""
+    out = []
+    for (a, b), _, _ in _LIDS:
+        c0, c1 = points[..., a, :], points[..., b, :]
+        width = np.maximum(np.linalg.norm(c1 - c0, axis=-1), 1e-9)
+        along = (c1 - c0) / width[..., None]
+        across = np.stack([-along[..., 1], along[..., 0]], axis=-1)  # image-down for a level eye
+        out.append((c0, along, across, width))
+    return out
+
+
+def _lid_heights(points: np.ndarray, eye: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Heights (in eye widths, across the corner line) of the upper and lower lid at ``u``."""
+    c0, along, across, width = _eye_frames(points)[eye]
+    _, upper, lower = _LIDS[eye]
+    flat_u = np.reshape(u, -1)
+    lead = points.shape[:-2]
+    heights = []
+    for lid in (upper, lower):
+        q = [(points[..., k, :] - c0) for k in lid]
+        zero, one = np.zeros(lead), np.ones(lead)
+        xs = np.stack([zero, *[(d * along).sum(-1) / width for d in q], one], -1)
+        ys = np.stack([zero, *[(d * across).sum(-1) / width for d in q], zero], -1)
+        xs = np.clip(np.maximum.accumulate(xs, axis=-1), 0.0, 1.0)  # knots in order along u
+        xs2, ys2 = xs.reshape(-1, 4), ys.reshape(-1, 4)
+        h = np.array([np.interp(flat_u[i], xs2[i], ys2[i]) for i in range(len(flat_u))])
+        heights.append(h.reshape(np.shape(u)))
+    return heights[0], heights[1]
+
+
+def eye_coordinates(points: np.ndarray, irises: np.ndarray) -> np.ndarray:
+    """Where each iris lies in its eye: ``(u, v)``, u along the corners, v from lid to lid.
+
+    ``u`` is 0 at the image-left corner of the eye (point 36 or 42) and 1 at the
+    other (39 or 45), measured along the corner line; ``v`` is 0 on the upper
+    lid and 1 on the lower, at that ``u`` (the lids are the polylines through
+    dlib's lid points).  Both eyes' ``u`` grow towards the image's right, so a
+    gaze to one side moves both the same way: these coordinates carry a gaze
+    from one face to another (:func:`from_eye_coordinates`).
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., N, 2)
+        dlib68 points (``N >= 48``).
+    irises : ndarray, shape (..., 2, 2)
+        The right then the left iris centre (NaN allowed: NaN out).
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+        ``(u, v)`` of the right, then the left iris (v is 0.5 where the eye is shut
+        to a line, whose lids give no height).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.zeros((48, 2))
+    >>> pts[36:42] = pts[42:48] = [[0, 0], [3, -2], [6, -2], [9, 0], [6, 2], [3, 2]]
+    >>> eye_coordinates(pts, np.array([[6.0, 1.0], [4.5, 0.0]])).round(3).tolist()
+    [[0.667, 0.75], [0.5, 0.5]]
+    """
+    points = np.asarray(points, dtype=np.float64)
+    irises = np.asarray(irises, dtype=np.float64)
+    out = np.empty(irises.shape)
+    for eye, (c0, along, across, width) in enumerate(_eye_frames(points)):
+        d = irises[..., eye, :] - c0
+        u = (d * along).sum(-1) / width
+        h = (d * across).sum(-1) / width
+        top, bottom = _lid_heights(points, eye, np.nan_to_num(u, nan=0.5))
+        gap = bottom - top
+        v = np.where(np.abs(gap) > 1e-9, (h - top) / np.where(np.abs(gap) > 1e-9, gap, 1.0), 0.5)
+        out[..., eye, 0], out[..., eye, 1] = u, np.where(np.isfinite(u), v, np.nan)
+    return out
+
+
+def from_eye_coordinates(points: np.ndarray, coordinates: np.ndarray) -> np.ndarray:
+    """Frame positions of eye coordinates ``(u, v)`` (:func:`eye_coordinates`) in ``points``' eyes.
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., N, 2)
+        dlib68 points (``N >= 48``).
+    coordinates : ndarray, shape (..., 2, 2)
+        ``(u, v)`` of the right, then the left iris.
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.zeros((48, 2))
+    >>> pts[36:42] = pts[42:48] = [[0, 0], [3, -2], [6, -2], [9, 0], [6, 2], [3, 2]]
+    >>> from_eye_coordinates(pts, np.array([[2 / 3, 0.75], [0.5, 0.5]])).round(3).tolist()
+    [[6.0, 1.0], [4.5, 0.0]]
+    """
+    points = np.asarray(points, dtype=np.float64)
+    coordinates = np.asarray(coordinates, dtype=np.float64)
+    out = np.empty(coordinates.shape)
+    for eye, (c0, along, across, width) in enumerate(_eye_frames(points)):
+        u, v = coordinates[..., eye, 0], coordinates[..., eye, 1]
+        top, bottom = _lid_heights(points, eye, u)
+        h = top + v * (bottom - top)
+        out[..., eye, :] = c0 + width[..., None] * (u[..., None] * along + h[..., None] * across)
+    return out
+
+
+def place_irises(
+    points: np.ndarray, centres: np.ndarray, visible: np.ndarray | None = None
+) -> np.ndarray:
+    """The iris control points of a frame (or frames): inside each eye, valid for the warp mesh.
+
+    A visible iris keeps its centre, moved inside the eye's opening
+    (:data:`GAZE_U_RANGE`, :data:`GAZE_V_RANGE`) where the detector put it
+    under a lid; an eye that shows no iris gets the middle of its lid line
+    (:data:`SHUT_EYE`), which a closing eye's lids close over, so that the
+    warp closes the eye over the iris and a shut eye shows none.
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., N, 2)
+        dlib68 points (``N >= 48``).
+    centres : ndarray, shape (..., 2, 2)
+        Iris centres, right then left; NaN for an eye not visible.
+    visible : ndarray of bool, shape (..., 2), optional
+        Default: where ``centres`` is finite.
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.zeros((48, 2))
+    >>> pts[36:42] = pts[42:48] = [[0, 0], [3, -2], [6, -2], [9, 0], [6, 2], [3, 2]]
+    >>> centres = np.array([[4.0, -3.0], [np.nan, np.nan]])
+    >>> place_irises(pts, centres).round(2).tolist()  # above the lid: moved in; shut: middle
+    [[4.0, -1.2], [4.5, 0.0]]
+    """
+    centres = np.asarray(centres, dtype=np.float64)
+    if visible is None:
+        visible = np.isfinite(centres).all(axis=-1)
+    visible = np.asarray(visible, dtype=bool) & np.isfinite(centres).all(axis=-1)
+    local = eye_coordinates(points, np.where(visible[..., None], centres, 0.0))
+    local[..., 0] = np.clip(local[..., 0], *GAZE_U_RANGE)
+    local[..., 1] = np.clip(local[..., 1], *GAZE_V_RANGE)
+    local = np.where(visible[..., None], local, np.array(SHUT_EYE))
+    return from_eye_coordinates(points, local)
+
+
+def keep_irises_inside(points: np.ndarray) -> np.ndarray:
+    """Move the irises (68, 69) of ``dlib68_iris`` points inside the eyes, as :func:`place_irises`.
+
+    Used after the track is smoothed: the smoothing moves every point on its own,
+    and may take an iris point a little over a lid.
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., 70, 2)
+
+    Returns
+    -------
+    ndarray, shape (..., 70, 2)
+        A copy; NaN rows (no face) stay NaN.
+    """
+    points = np.array(points, dtype=np.float64)
+    ok = np.isfinite(points).all(axis=(-1, -2))
+    if not ok.any():
+        return points
+    inner = points[ok]
+    local = eye_coordinates(inner, inner[..., 68:70, :])
+    local[..., 0] = np.clip(local[..., 0], *GAZE_U_RANGE)
+    local[..., 1] = np.clip(local[..., 1], *GAZE_V_RANGE)
+    inner[..., 68:70, :] = from_eye_coordinates(inner, local)
+    points[ok] = inner
+    return points
+
+
+class IrisTracker:
+    """A dlib68 tracker that adds the two iris centres: the ``dlib68_iris`` layout.
+
+    Each frame is tracked by ``base``, then its irises found inside dlib's eye
+    outlines (:func:`measure_irises`) and placed by :func:`place_irises`
+    (a shut eye's point on its lid line).  ``track_frames`` smooths the iris
+    points along their optical flow with the rest, then calls :meth:`finish`.
+
+    Parameters
+    ----------
+    base : Tracker, optional
+        A ``dlib68`` tracker (default a new :class:`~facedetail.tracking.DlibTracker`).
+
+    Examples
+    --------
+    >>> tracker = IrisTracker()  # doctest: +SKIP
+    >>> tracker(frame).shape  # doctest: +SKIP
+    (70, 2)
+    """
+
+    scheme_name = "dlib68_iris"
+    n_points = 70
+
+    def __init__(self, base=None) -> None:
+        if base is None:
+            from ._dlib import DlibTracker
+
+            base = DlibTracker()
+        if getattr(base, "scheme_name", None) != "dlib68" or base.n_points != 68:
+            raise InputError(
+                f"gaze needs dlib's 68 points to find the irises in, not the "
+                f"{getattr(base, 'scheme_name', '?')} tracker's {base.n_points}"
+            )
+        self.base = base
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray | None:
+        """dlib's 68 points of the face in ``frame`` and its two irises, (70, 2), or None."""
+        pts = self.base(frame)
+        if pts is None:
+            return None
+        pts = np.asarray(pts, dtype=np.float64)
+        try:
+            centres, visible = iris_centres(frame, pts)
+        except InputError:  # an eye point outside the frame: its iris cannot be seen
+            centres, visible = np.full((2, 2), np.nan), np.zeros(2, bool)
+        return np.concatenate([pts, place_irises(pts, centres, visible)])
+
+    def reset(self) -> None:
+        """Forget the base tracker's state."""
+        self.base.reset()
+
+    def finish(self, points: np.ndarray) -> np.ndarray:
+        """A smoothed track's irises moved back inside their eyes (:func:`keep_irises_inside`)."""
+        return keep_irises_inside(points)
