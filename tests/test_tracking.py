@@ -322,3 +322,26 @@ def test_a_chin_just_below_the_frame_is_tolerated():
     assert inside_frame(face, (108, 140))  # the bottom row 2.5 px past the 108-px frame
     assert not inside_frame(face, (112 - 100 * OUTSIDE_TOLERANCE - 2, 140))
     assert not inside_frame(face + np.array([0.0, 60.0]), (112, 140))  # half the face out
+
+
+def test_gaze_adds_two_points_and_leaves_dlibs_68_as_they_were(short_clip):
+    """The irises ride along: the 68 points (smoothed point by point) do not change."""
+    from facedetail.io import open_source
+    from facedetail.tracking import IrisTracker, gaze_tracker, track_source
+    from facedetail.tracking._iris import GAZE_V_RANGE, eye_coordinates
+
+    source = open_source(short_clip)
+    plain = track_source(source, ahead=0)
+    gaze = track_source(source, ahead=0, gaze=True)
+    assert (plain.scheme, gaze.scheme) == ("dlib68", "dlib68_iris")
+    assert gaze.points.shape == (len(source), 70, 2)
+    np.testing.assert_array_equal(gaze.found, plain.found)
+    np.testing.assert_array_equal(gaze.points[:, :68], plain.points)
+    # after the smoothing every iris lies inside its eye's opening
+    ok = gaze.found
+    local = eye_coordinates(gaze.points[ok, :68], gaze.points[ok, 68:])
+    assert (local[..., 1] >= GAZE_V_RANGE[0] - 1e-9).all()
+    assert (local[..., 1] <= GAZE_V_RANGE[1] + 1e-9).all()
+    iris = IrisTracker()
+    assert gaze_tracker(iris, gaze=True) is iris and gaze_tracker(iris) is iris
+    assert isinstance(gaze_tracker(DlibTracker(), gaze=True), IrisTracker)
