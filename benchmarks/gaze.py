@@ -136,7 +136,7 @@ def with_iris_weight(synth: Synthesizer, weight: float) -> Synthesizer:
     :class:`~facedetail.synthesis.weights.FrameWeights`.
     """
     s = synth.replace()
-    pw = np.ones(s.model.scheme.n_points)
+    pw = np.ones(s.model.scheme.n_extended)
     pw[list(s.model.scheme.irises)] = weight
     s._eq12 = {
         whole: FrameWeights(s.model.canvas_points, s.weight_sets(whole), pw)

@@ -337,3 +337,30 @@ def test_the_iris_tracker_adds_the_two_irises_to_dlibs_points():
     assert IrisTracker(_FixedTracker(None))(frame) is None
     with pytest.raises(InputError, match="gaze needs dlib's 68 points"):
         IrisTracker(IrisTracker(_FixedTracker(points)))
+
+
+def test_a_drivers_gaze_moves_the_actors_irises_by_the_same_eye_fraction():
+    from facedetail.tracking._iris import transfer_gaze
+
+    # the driver: small eyes, looking straight (u 0.5), then 0.2 of the eye to the right
+    drv_eye = points_with(LEVEL_EYE, LEFT_LEVEL_EYE)
+    straight = from_eye_coordinates(drv_eye, np.full((2, 2), 0.5))
+    aside = from_eye_coordinates(drv_eye, np.array([[0.7, 0.5], [0.7, 0.5]]))
+    driver = np.stack([np.concatenate([drv_eye, straight]), np.concatenate([drv_eye, aside])])
+    # the actor: eyes three times as wide, his neutral gaze a little to the left (u 0.45)
+    act_eye = points_with(
+        _rolled(LEVEL_EYE, 0.1, 3.0, (40, 40)), _rolled(LEVEL_EYE, 0.1, 3.0, (90, 40))
+    )
+    act_neutral = np.concatenate(
+        [act_eye, from_eye_coordinates(act_eye, np.array([[0.45, 0.5], [0.45, 0.5]]))]
+    )
+    actor = np.stack([act_eye, act_eye])
+    irises = transfer_gaze(driver, 0, actor, act_neutral)
+    np.testing.assert_allclose(eye_coordinates(act_eye, irises[0]), [[0.45, 0.5]] * 2)
+    np.testing.assert_allclose(eye_coordinates(act_eye, irises[1]), [[0.65, 0.5]] * 2)
+    # the actor's eye shut in the target: the iris lies on his lid line
+    shut = act_eye.copy()
+    shut[[37, 38, 43, 44]] = shut[[41, 40, 47, 46]]
+    on_lid = transfer_gaze(driver[:1], 0, shut[None], act_neutral)[0]
+    lid = from_eye_coordinates(shut, np.array([[0.45, 0.0], [0.45, 1.0]]))  # both lids there
+    np.testing.assert_allclose(on_lid, lid, atol=1e-9)

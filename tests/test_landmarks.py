@@ -93,5 +93,6 @@ def test_the_irises_are_no_part_of_the_eye_outlines_or_the_warp_lines():
     assert (16, 70) in map(tuple, seg) and (76, 0) in map(tuple, seg) and seg.max() == 76
     np.testing.assert_array_equal(iris.outline(ext), np.concatenate([ext[:17], ext[70:]]))
     w = iris.point_weights
-    assert w.shape == (70,) and (w[:68] == 1).all() and (w[68:] == IRIS_WEIGHT).all()
-    np.testing.assert_array_equal(plain.point_weights, np.ones(68))
+    assert w.shape == (77,) and (w[:68] == 1).all() and (w[68:70] == IRIS_WEIGHT).all()
+    assert (w[70:] == 1).all()
+    np.testing.assert_array_equal(plain.point_weights, np.ones(75))

@@ -177,13 +177,15 @@ class PointScheme:
 
     @property
     def point_weights(self) -> np.ndarray:
-        """Weight of every control point in eq 12's least squares, shape (n_points,).
+        """Weight of every point in eq 12's least squares, shape (n_extended,).
 
         1 for every point but the iris centres, which get :data:`IRIS_WEIGHT`: gaze
         moves them a few pixels where a smile moves the lips tens, so at weight 1
-        they would hardly choose a prototype.
+        they would hardly choose a prototype.  The derived points (1) are in no
+        point set of eq 12; they are counted so that the weights index like the
+        model's canvas points.
         """
-        w = np.ones(self.n_points)
+        w = np.ones(self.n_extended)
         w[list(self.irises)] = IRIS_WEIGHT
         return w
 

@@ -55,6 +55,7 @@ __all__ = [
     "keep_irises_inside",
     "measure_irises",
     "place_irises",
+    "transfer_gaze",
 ]
 
 #: The eye contours of the iBUG 68-point layout: the subject's right eye (image left)
@@ -598,3 +599,50 @@ class IrisTracker:
     def finish(self, points: np.ndarray) -> np.ndarray:
         """A smoothed track's irises moved back inside their eyes (:func:`keep_irises_inside`)."""
         return keep_irises_inside(points)
+
+
+def transfer_gaze(
+    driver: np.ndarray, driver_neutral: int, actor: np.ndarray, actor_neutral: np.ndarray
+) -> np.ndarray:
+    """The actor's iris points for a driver's gaze: eye coordinates moved as the driver's moved.
+
+    Retargeting moves every point by the driver's motion, scaled to the
+    actor's face; for the irises that is wrong in two ways: the actor's eyes
+    are shaped otherwise (an iris moved 3 px in a narrow eye is a glance, in a
+    wide one a nudge), and when the lids close over a retargeted iris point
+    it need not lie on the actor's lid line.  Here each iris keeps the
+    driver's change of eye coordinates (:func:`eye_coordinates`) since the
+    driver's neutral, added to the actor's neutral ones, and is placed in the
+    actor's (retargeted) eyes inside the opening (:data:`GAZE_U_RANGE`,
+    :data:`GAZE_V_RANGE`), so it follows the actor's lids.
+
+    Parameters
+    ----------
+    driver : ndarray, shape (T, 70, 2)
+        The driver's ``dlib68_iris`` points.
+    driver_neutral : int
+        The driver's neutral frame.
+    actor : ndarray, shape (T, N, 2)
+        The actor's target points (``N >= 48``: dlib68's eyes), e.g. retargeted.
+    actor_neutral : ndarray, shape (70, 2)
+        The actor's neutral ``dlib68_iris`` points.
+
+    Returns
+    -------
+    ndarray, shape (T, 2, 2)
+        The actor's right and left iris points in every frame.
+
+    Examples
+    --------
+    >>> irises = transfer_gaze(drv, 0, retargeted, model.points[0])  # doctest: +SKIP
+    >>> retargeted[:, 68:70] = irises  # doctest: +SKIP
+    """
+    driver = np.asarray(driver, dtype=np.float64)
+    local = eye_coordinates(driver[..., :68, :], driver[..., 68:70, :])
+    change = local - local[driver_neutral]
+    neutral = np.asarray(actor_neutral, dtype=np.float64)
+    base = eye_coordinates(neutral[:68], neutral[68:70])
+    moved = base + change
+    moved[..., 0] = np.clip(moved[..., 0], *GAZE_U_RANGE)
+    moved[..., 1] = np.clip(moved[..., 1], *GAZE_V_RANGE)
+    return from_eye_coordinates(np.asarray(actor, dtype=np.float64), moved)
