@@ -30,6 +30,9 @@ frame (its lid gap over its iris diameter from ``OPEN_FROM``, as in
 and over the eyes MediaPipe sees shut in the real frame, the synthesized
 eye's opening (a shut eye must stay shut: no iris).  For the aside frame it
 gives each eye's gaze (offset along the eye per eye width) real, off and on.
+Last, a gaze sweep: the neutral frame's iris points moved along the eyes by
+:data:`SWEEP` eye widths, synthesized, and the slope of MediaPipe's gaze in
+the output against the commanded change (1: the iris goes where it is told).
 
 It writes ``--figures`` (default ``gaze-figures/``): per clip, the aside
 frame's eyes, real | off | on (the first weight), enlarged, and the same for
@@ -77,9 +80,12 @@ from facedetail.model_file import load_model, save_model
 from facedetail.synthesis import Synthesizer
 from facedetail.synthesis.weights import FrameWeights
 from facedetail.tracking import track_source
+from facedetail.tracking._iris import eye_coordinates, from_eye_coordinates
 
 #: Frames on each side of the aside frame kept out of the prototypes.
 HOLD = 10
+#: Gaze sweep: the neutral frame's irises moved by these fractions of the eye width.
+SWEEP = (-0.15, -0.08, 0.0, 0.08, 0.15)
 #: Held-out frames are at least this far from every prototype.
 MIN_GAP = 3
 MODE = "auto"
@@ -198,6 +204,36 @@ def stats(x) -> dict:
     }
 
 
+def gaze_sweep(synths: dict, model, points: np.ndarray, figures: Path, name: str) -> dict:
+    """The neutral frame with its irises moved along the eyes: how far does the output's move?
+
+    The irises of ``points`` are moved by :data:`SWEEP` eye widths (eye coordinates,
+    both eyes alike) and the frame synthesized by every gaze-on synthesizer; the slope of
+    MediaPipe's gaze in the output against the commanded change is 1 for an iris that
+    goes where it is told, 0 for one that stays.
+    """
+    local = eye_coordinates(points[:68], points[68:70])
+    targets = []
+    for du in SWEEP:
+        moved = local.copy()
+        moved[:, 0] += du
+        p = points.copy()
+        p[68:70] = from_eye_coordinates(points[:68], moved)
+        targets.append(p)
+    out = {}
+    for k, s in synths.items():
+        if k == "off":
+            continue
+        images = [s.synthesize(t, MODE)[0] for t in targets]
+        mp = independent.track(images) - MP_SHIFT
+        g = mp_gaze(mp)
+        slope = [float(np.polyfit(SWEEP, g[:, e], 1)[0]) for e in range(2)]
+        out[k] = {"gaze": np.round(g, 3).tolist(), "slope": np.round(slope, 2).tolist()}
+        if k == next(iter(x for x in synths if x != "off")):
+            crops(images, mp[len(SWEEP) // 2], figures / f"{name}-sweep.png")
+    return {"shifts": list(SWEEP), **out}
+
+
 def measure_clip(
     clip: Path, cache: Path, weights: list[float], max_frames: int, figures: Path
 ) -> dict:
@@ -289,6 +325,9 @@ def measure_clip(
         k: np.round(mp_opening(mp[k][chosen.index(shut) : chosen.index(shut) + 1])[0], 2).tolist()
         for k in images
     }
+    neutral = int(on.prototype_frames[0])
+    report["sweep_frame"] = neutral
+    report["sweep"] = gaze_sweep(synths, on, track.points[neutral], figures, clip.stem)
     report["seconds"] = {"synthesis": round(t_synth, 1), "total": round(time.perf_counter() - t0)}
     return report
 

@@ -89,7 +89,12 @@ def test_the_irises_are_no_part_of_the_eye_outlines_or_the_warp_lines():
     for f, g in zip(features, plain.inner_features(pts[:68]), strict=True):
         np.testing.assert_array_equal(f, g)
     seg = iris.segments(ext)
-    assert not np.isin(seg, [68, 69]).any()  # Beier–Neely lines: not through the irises
+    # Beier–Neely lines: dlib68's, and corner -> iris -> corner in each eye
+    through = {tuple(pair) for pair in seg if np.isin(pair, [68, 69]).any()}
+    assert through == {(36, 68), (68, 39), (42, 69), (69, 45)}
+    plain_seg = {tuple(p) for p in plain.segments(plain.extend(pts[:68]))}
+    shifted = {tuple(int(i) + 2 if i >= 68 else int(i) for i in p) for p in plain_seg}
+    assert {tuple(p) for p in seg} - through == shifted  # forehead indices 2 further on
     assert (16, 70) in map(tuple, seg) and (76, 0) in map(tuple, seg) and seg.max() == 76
     np.testing.assert_array_equal(iris.outline(ext), np.concatenate([ext[:17], ext[70:]]))
     w = iris.point_weights

@@ -10,9 +10,10 @@ forehead stretches between the moving brows and a still hairline.
 ``dlib68_iris`` is ``dlib68`` with the two iris centres appended (68: the
 subject's right iris, inside points 36-41; 69: the left, inside 42-47), in
 their own ``irises`` group: gaze as control points.  They are vertices of the
-piecewise-affine mesh and take part in the weights, but they are not part of
-the eye outlines (the inner-feature polygons) nor of the Beier–Neely line
-chains.  It has 70 points, a count that marker files can have too, so it is
+piecewise-affine mesh, take part in the weights and in two Beier–Neely lines
+per eye (corner, iris, corner: the prototypes' irises are aligned onto the
+reference's), but they are not part of the eye outlines (the inner-feature
+polygons, which stay the lids).  It has 70 points, a count that marker files can have too, so it is
 only ever chosen by its name (stored in track and model files), never by the
 count.
 
@@ -67,6 +68,11 @@ _IRIS_GROUPS: dict[str, tuple[int, ...]] = {
     "left_iris": (69,),
     "irises": (68, 69),
 }
+#: dlib68_iris's warp lines: dlib68's, and in each eye corner -> iris -> corner, so that the
+#: field warp that aligns the prototypes carries each one's iris onto the reference iris
+#: (without them every prototype keeps its own gaze in the model, the blend of several
+#: shows ghost irises, and the target warp moves an iris that is not where its point is).
+_IRIS_CHAINS: tuple[tuple[int, ...], ...] = (*_DLIB_CHAINS, (36, 68, 39), (42, 69, 45))
 #: dlib68's upper and lower inner-lip midpoints (the mouth opening is their distance).
 _DLIB_LIP_GAP = (62, 66)
 # Forehead points as (along the eye line, up) in units of the eye distance,
@@ -120,7 +126,7 @@ _LAYOUTS: dict[str, _Layout] = {
         n_points=70,
         stable=_DLIB_STABLE,
         groups=_IRIS_GROUPS,
-        chains=_DLIB_CHAINS,
+        chains=_IRIS_CHAINS,
         forehead=_FOREHEAD,
         outline=tuple(range(17)),
         inner=("right_eye", "left_eye", "inner_lips"),
