@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from facedetail.landmarks import (
+    IRIS_RING,
     IRIS_WEIGHT,
     SCHEME_NAMES,
     PointScheme,
@@ -64,7 +65,7 @@ def test_dlib68_iris_is_chosen_by_its_name_only():
     assert scheme.name == "dlib68_iris" and scheme.stable == scheme_for(68).stable
     assert scheme.irises == (68, 69) and scheme_for(68).irises == ()
     assert scheme.group("right_iris") == (68,) and scheme.group("mouth") == tuple(range(48, 68))
-    assert scheme.n_extended == 77 and layout_points("dlib68_iris") == 70
+    assert scheme.n_extended == 81 and layout_points("dlib68_iris") == 70
     assert scheme_for(68, name="dlib68").name == "dlib68"
     assert scheme_for(70, name="markers").name == "markers"
     assert scheme_for(70, (68, 69, 1), name="dlib68_iris").stable == (68, 69, 1)
@@ -77,27 +78,49 @@ def test_dlib68_iris_is_chosen_by_its_name_only():
         check_scheme_name("dlib68", 70)
 
 
-def test_the_irises_are_no_part_of_the_eye_outlines_or_the_warp_lines():
+def test_the_irises_are_no_part_of_the_eye_outlines_and_carry_a_ring():
+    from facedetail.tracking._iris import eye_coordinates
+
     iris, plain = scheme_for(70, name="dlib68_iris"), scheme_for(68)
     pts = np.random.default_rng(1).random((70, 2)) * 100
+    eye = np.array([[0, 0], [10, -6], [20, -6], [30, 0], [20, 6], [10, 6]], float)
+    pts[36:42], pts[42:48] = np.add(eye, [20, 50]), np.add(eye, [60, 50])
+    pts[68:70] = [[33, 51], [77, 49]]
     ext = iris.extend(pts)
-    # the forehead follows the 68 points: the same as dlib68's, appended after the irises
-    np.testing.assert_allclose(ext[70:], plain.extend(pts[:68])[68:])
+    # the forehead follows the 68 points: the same as dlib68's, after the irises
+    np.testing.assert_allclose(ext[70:77], plain.extend(pts[:68])[68:])
     np.testing.assert_array_equal(ext[68:70], pts[68:70])
+    # the ring: beside each iris along its eye, at the iris's height between the lids
+    ring = eye_coordinates(pts[:68], ext[[77, 79]]), eye_coordinates(pts[:68], ext[[78, 80]])
+    centre = eye_coordinates(pts[:68], pts[68:70])
+    np.testing.assert_allclose(ring[0][:, 0], centre[:, 0] - IRIS_RING)
+    np.testing.assert_allclose(ring[1][:, 0], centre[:, 0] + IRIS_RING)
+    np.testing.assert_allclose(ring[0][:, 1], centre[:, 1])
     features = iris.inner_features(pts)
     assert [len(f) for f in features] == [6, 6, 8]
     for f, g in zip(features, plain.inner_features(pts[:68]), strict=True):
         np.testing.assert_array_equal(f, g)
     seg = iris.segments(ext)
-    # Beier–Neely lines: dlib68's, and corner -> iris -> corner in each eye
-    through = {tuple(pair) for pair in seg if np.isin(pair, [68, 69]).any()}
-    assert through == {(36, 68), (68, 39), (42, 69), (69, 45)}
+    # Beier–Neely lines: dlib68's, and corner -> ring -> iris -> ring -> corner in each eye
+    through = {tuple(pair) for pair in seg if np.isin(pair, [68, 69, 77, 78, 79, 80]).any()}
+    assert through == {(36, 77), (77, 68), (68, 78), (78, 39), (42, 79), (79, 69), (69, 80),
+                       (80, 45)}  # fmt: skip
     plain_seg = {tuple(p) for p in plain.segments(plain.extend(pts[:68]))}
     shifted = {tuple(int(i) + 2 if i >= 68 else int(i) for i in p) for p in plain_seg}
     assert {tuple(p) for p in seg} - through == shifted  # forehead indices 2 further on
-    assert (16, 70) in map(tuple, seg) and (76, 0) in map(tuple, seg) and seg.max() == 76
-    np.testing.assert_array_equal(iris.outline(ext), np.concatenate([ext[:17], ext[70:]]))
+    np.testing.assert_array_equal(iris.outline(ext), np.concatenate([ext[:17], ext[70:77]]))
     w = iris.point_weights
-    assert w.shape == (77,) and (w[:68] == 1).all() and (w[68:70] == IRIS_WEIGHT).all()
+    assert w.shape == (81,) and (w[:68] == 1).all() and (w[68:70] == IRIS_WEIGHT).all()
     assert (w[70:] == 1).all()
     np.testing.assert_array_equal(plain.point_weights, np.ones(75))
+
+
+def test_a_shut_eyes_ring_lies_on_its_lid_line():
+    iris = scheme_for(70, name="dlib68_iris")
+    pts = np.zeros((70, 2))
+    shut = np.array([[0, 0], [10, 3], [20, 3], [30, 0], [20, 3], [10, 3]], float)
+    pts[36:42], pts[42:48] = shut, np.add(shut, [50, 0])
+    pts[68:70] = [[15, 3], [65, 3]]
+    ring = iris.extend(pts)[77:]
+    lid_y = np.interp(ring[:, 0] % 50, [0, 10, 20, 30], [0, 3, 3, 0])
+    np.testing.assert_allclose(ring[:, 1], lid_y, atol=1e-9)

@@ -68,11 +68,25 @@ _IRIS_GROUPS: dict[str, tuple[int, ...]] = {
     "left_iris": (69,),
     "irises": (68, 69),
 }
-#: dlib68_iris's warp lines: dlib68's, and in each eye corner -> iris -> corner, so that the
-#: field warp that aligns the prototypes carries each one's iris onto the reference iris
-#: (without them every prototype keeps its own gaze in the model, the blend of several
-#: shows ghost irises, and the target warp moves an iris that is not where its point is).
-_IRIS_CHAINS: tuple[tuple[int, ...], ...] = (*_DLIB_CHAINS, (36, 68, 39), (42, 69, 45))
+#: dlib68_iris's warp lines: dlib68's, and in each eye corner -> ring -> iris -> ring ->
+#: corner (the ring points 77-80 follow the forehead's 70-76), so that the field warp that
+#: aligns the prototypes carries each one's iris onto the reference iris (without them every
+#: prototype keeps its own gaze in the model, a blend of several shows ghost irises, and the
+#: target warp moves an iris that is not where its point is).
+_IRIS_CHAINS: tuple[tuple[int, ...], ...] = (
+    *_DLIB_CHAINS,
+    (36, 77, 68, 78, 39),
+    (42, 79, 69, 80, 45),
+)
+#: Ring points beside each iris, along its eye, in eye widths from the iris centre (a little
+#: more than the iris radius, :data:`facedetail.tracking._iris.IRIS_RADIUS` = 0.24): the
+#: warp mesh's triangles between them carry the whole iris disc with its centre.  With the
+#: centre alone the disc's edges lie in triangles of the lids and corners, which do not move:
+#: the pupil followed a gaze sweep, the iris's outline stayed (MediaPipe's gaze in the output
+#: moved 0.03-0.25 of the commanded change on woman-eyes and man-pucker).
+IRIS_RING = 0.28
+#: The ring points stay this far (eye widths) inside the corners.
+_RING_MARGIN = 0.04
 #: dlib68's upper and lower inner-lip midpoints (the mouth opening is their distance).
 _DLIB_LIP_GAP = (62, 66)
 # Forehead points as (along the eye line, up) in units of the eye distance,
@@ -109,6 +123,7 @@ class _Layout:
     inner: tuple[str, ...]  # groups that are not skin (eyes, mouth opening)
     lip_gap: tuple[int, int] | None
     by_count: bool = True  # chosen for its point count when no name is given
+    iris_ring: bool = False  # derived ring points beside the irises (after the forehead)
 
 
 _LAYOUTS: dict[str, _Layout] = {
@@ -132,6 +147,7 @@ _LAYOUTS: dict[str, _Layout] = {
         inner=("right_eye", "left_eye", "inner_lips"),
         lip_gap=_DLIB_LIP_GAP,
         by_count=False,  # 70 points are as often a marker set
+        iris_ring=True,
     ),
 }
 #: The known scheme names: the named layouts, and "markers" for any other point set.
@@ -196,15 +212,24 @@ class PointScheme:
         return w
 
     @property
-    def n_extended(self) -> int:
-        """Points per frame after :meth:`extend` (forehead points added)."""
+    def _n_forehead(self) -> int:
         layout = self._layout
-        return self.n_points + (
-            len(layout.forehead) if layout and layout.forehead is not None else 0
-        )
+        return len(layout.forehead) if layout and layout.forehead is not None else 0
+
+    @property
+    def n_extended(self) -> int:
+        """Points per frame after :meth:`extend` (forehead and iris-ring points added)."""
+        layout = self._layout
+        ring = 4 if layout is not None and layout.iris_ring else 0
+        return self.n_points + self._n_forehead + ring
 
     def extend(self, points: np.ndarray) -> np.ndarray:
-        """Add the derived points (the forehead, for ``dlib68``).
+        """Add the derived points: the forehead (dlib68), then the iris rings (dlib68_iris).
+
+        The ring points lie beside each iris along its eye (:data:`IRIS_RING` eye widths
+        from the centre, at the centre's height between the lids), the subject's right
+        eye's image-left then image-right one, then the left eye's: 77-80 for
+        ``dlib68_iris``.
 
         Parameters
         ----------
@@ -218,6 +243,12 @@ class PointScheme:
         layout = self._layout
         if layout is None or layout.forehead is None:
             return points
+        out = self._with_forehead(points, layout)
+        if layout.iris_ring:
+            out = np.concatenate([out, _iris_ring(points)], axis=-2)
+        return out
+
+    def _with_forehead(self, points: np.ndarray, layout: _Layout) -> np.ndarray:
         right = points[..., list(layout.groups["right_eye"]), :].mean(axis=-2)
         left = points[..., list(layout.groups["left_eye"]), :].mean(axis=-2)
         mid = (left + right) / 2.0
@@ -245,7 +276,7 @@ class PointScheme:
         layout = self._layout
         if layout is not None and layout.chains is not None:
             pairs = [(c[i], c[i + 1]) for c in layout.chains for i in range(len(c) - 1)]
-            f = list(range(self.n_points, self.n_extended))
+            f = list(range(self.n_points, self.n_points + self._n_forehead))
             if f and layout.outline:
                 pairs += [(f[i], f[i + 1]) for i in range(len(f) - 1)]
                 pairs += [(layout.outline[-1], f[0]), (f[-1], layout.outline[0])]
@@ -273,7 +304,8 @@ class PointScheme:
         points = np.asarray(points, dtype=np.float64)
         layout = self._layout
         if layout is not None and layout.outline is not None:
-            return np.concatenate([points[list(layout.outline)], points[self.n_points :]])
+            forehead = points[self.n_points : self.n_points + self._n_forehead]
+            return np.concatenate([points[list(layout.outline)], forehead])
         hull = points[ConvexHull(points).vertices]
         centre = hull.mean(axis=0)
         return centre + (hull - centre) * _HULL_GROWTH
@@ -293,6 +325,20 @@ class PointScheme:
             return np.full(points.shape[:-2], np.nan)
         top, bottom = layout.lip_gap
         return np.linalg.norm(points[..., bottom, :] - points[..., top, :], axis=-1)
+
+
+def _iris_ring(points: np.ndarray) -> np.ndarray:
+    """Two points beside each iris (68, 69) along its eye, (..., 4, 2); see :data:`IRIS_RING`."""
+    from .tracking._iris import eye_coordinates, from_eye_coordinates
+
+    local = eye_coordinates(points[..., :68, :], points[..., 68:70, :])  # (..., 2, 2)
+    ring = np.repeat(local, 2, axis=-2)  # right, right, left, left
+    ring[..., 0::2, 0] -= IRIS_RING
+    ring[..., 1::2, 0] += IRIS_RING
+    ring[..., 0] = np.clip(ring[..., 0], _RING_MARGIN, 1.0 - _RING_MARGIN)
+    first = from_eye_coordinates(points[..., :68, :], ring[..., 0::2, :])  # image-left ones
+    second = from_eye_coordinates(points[..., :68, :], ring[..., 1::2, :])
+    return np.stack([first[..., 0, :], second[..., 0, :], first[..., 1, :], second[..., 1, :]], -2)
 
 
 def layout_points(name: str) -> int | None:
