@@ -2,7 +2,8 @@
 
 The piecewise-affine warp's mesh is a Delaunay triangulation of every
 reference point, so an iris centre inside the eye outline is a vertex whose
-triangles carry the iris: moving the target iris point moves the dark disc,
+triangles carry the iris: moving the target iris point moves the pupil, and
+with dlib68_iris's two ring points beside each iris the whole disc,
 and closing the lids onto the lid line (where :func:`place_irises` puts a
 shut eye's iris point) leaves no iris, only a sliver along the lid line.
 
@@ -131,3 +132,27 @@ def test_a_half_shut_eye_hides_the_iris_under_the_lid():
     out = _warp(image, reference, _points(half, iris))
     rows = np.nonzero(_dark(out).any(axis=1))[0]
     assert 0 < _dark(out).sum() < _dark(image).sum() and rows.min() >= 45
+
+
+def _with_ring(eye: np.ndarray, iris: np.ndarray) -> np.ndarray:
+    """The drawn eye's points, its iris and the two ring points dlib68_iris derives."""
+    from facedetail.landmarks import scheme_for
+
+    pts = np.zeros((70, 2))
+    pts[36:42], pts[42:48] = eye, np.add(eye, [200, 0])
+    pts[68:70] = iris, np.add(iris, [200, 0])
+    ring = scheme_for(70, name="dlib68_iris").extend(pts)[77:79]
+    return np.concatenate([eye, iris[None], SKIN, ring]).astype(np.float64)
+
+
+def test_with_the_ring_points_the_whole_iris_moves():
+    """dlib68_iris's ring points carry the disc: its edges move with the centre."""
+    reference = _with_ring(EYE, IRIS_CENTRE)
+    image = _eye_image()
+    for shift in (-4.0, 4.0):
+        target = _with_ring(EYE, np.add(IRIS_CENTRE, [shift, 0.0]))
+        out = _warp(image, reference, target)
+        assert abs(_pupil_x(out) - _pupil_x(image) - shift) <= 0.5
+        row, row0 = np.flatnonzero(_dark(out)[45]), np.flatnonzero(_dark(image)[45])
+        edges = np.array([row.min() - row0.min(), row.max() - row0.max()])
+        np.testing.assert_allclose(edges, shift, atol=1.0)  # translated, not stretched
