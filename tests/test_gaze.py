@@ -141,7 +141,7 @@ def _with_ring(eye: np.ndarray, iris: np.ndarray) -> np.ndarray:
     pts = np.zeros((70, 2))
     pts[36:42], pts[42:48] = eye, np.add(eye, [200, 0])
     pts[68:70] = iris, np.add(iris, [200, 0])
-    ring = scheme_for(70, name="dlib68_iris").extend(pts)[77:79]
+    ring = scheme_for(70, name="dlib68_iris").extend(pts)[77:81]
     return np.concatenate([eye, iris[None], SKIN, ring]).astype(np.float64)
 
 

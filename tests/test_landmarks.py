@@ -65,7 +65,7 @@ def test_dlib68_iris_is_chosen_by_its_name_only():
     assert scheme.name == "dlib68_iris" and scheme.stable == scheme_for(68).stable
     assert scheme.irises == (68, 69) and scheme_for(68).irises == ()
     assert scheme.group("right_iris") == (68,) and scheme.group("mouth") == tuple(range(48, 68))
-    assert scheme.n_extended == 81 and layout_points("dlib68_iris") == 70
+    assert scheme.n_extended == 85 and layout_points("dlib68_iris") == 70
     assert scheme_for(68, name="dlib68").name == "dlib68"
     assert scheme_for(70, name="markers").name == "markers"
     assert scheme_for(70, (68, 69, 1), name="dlib68_iris").stable == (68, 69, 1)
@@ -91,26 +91,26 @@ def test_the_irises_are_no_part_of_the_eye_outlines_and_carry_a_ring():
     np.testing.assert_allclose(ext[70:77], plain.extend(pts[:68])[68:])
     np.testing.assert_array_equal(ext[68:70], pts[68:70])
     # the ring: beside each iris along its eye, at the iris's height between the lids
-    ring = eye_coordinates(pts[:68], ext[[77, 79]]), eye_coordinates(pts[:68], ext[[78, 80]])
     centre = eye_coordinates(pts[:68], pts[68:70])
-    np.testing.assert_allclose(ring[0][:, 0], centre[:, 0] - IRIS_RING)
-    np.testing.assert_allclose(ring[1][:, 0], centre[:, 0] + IRIS_RING)
-    np.testing.assert_allclose(ring[0][:, 1], centre[:, 1])
+    for k, (du, v) in enumerate([(-IRIS_RING, None), (IRIS_RING, None), (0, 0.1), (0, 0.9)]):
+        ring = eye_coordinates(pts[:68], ext[[77 + k, 81 + k]])
+        np.testing.assert_allclose(ring[:, 0], centre[:, 0] + du)
+        np.testing.assert_allclose(ring[:, 1], centre[:, 1] if v is None else v)
     features = iris.inner_features(pts)
     assert [len(f) for f in features] == [6, 6, 8]
     for f, g in zip(features, plain.inner_features(pts[:68]), strict=True):
         np.testing.assert_array_equal(f, g)
     seg = iris.segments(ext)
     # Beier–Neely lines: dlib68's, and corner -> ring -> iris -> ring -> corner in each eye
-    through = {tuple(pair) for pair in seg if np.isin(pair, [68, 69, 77, 78, 79, 80]).any()}
-    assert through == {(36, 77), (77, 68), (68, 78), (78, 39), (42, 79), (79, 69), (69, 80),
-                       (80, 45)}  # fmt: skip
+    through = {tuple(pair) for pair in seg if np.isin(pair, [68, 69, *range(77, 85)]).any()}
+    assert through == {(36, 77), (77, 68), (68, 78), (78, 39), (79, 68), (68, 80),
+                       (42, 81), (81, 69), (69, 82), (82, 45), (83, 69), (69, 84)}  # fmt: skip
     plain_seg = {tuple(p) for p in plain.segments(plain.extend(pts[:68]))}
     shifted = {tuple(int(i) + 2 if i >= 68 else int(i) for i in p) for p in plain_seg}
     assert {tuple(p) for p in seg} - through == shifted  # forehead indices 2 further on
     np.testing.assert_array_equal(iris.outline(ext), np.concatenate([ext[:17], ext[70:77]]))
     w = iris.point_weights
-    assert w.shape == (81,) and (w[:68] == 1).all() and (w[68:70] == IRIS_WEIGHT).all()
+    assert w.shape == (85,) and (w[:68] == 1).all() and (w[68:70] == IRIS_WEIGHT).all()
     assert (w[70:] == 1).all()
     np.testing.assert_array_equal(plain.point_weights, np.ones(75))
 
@@ -122,5 +122,6 @@ def test_a_shut_eyes_ring_lies_on_its_lid_line():
     pts[36:42], pts[42:48] = shut, np.add(shut, [50, 0])
     pts[68:70] = [[15, 3], [65, 3]]
     ring = iris.extend(pts)[77:]
+    assert ring.shape == (8, 2)
     lid_y = np.interp(ring[:, 0] % 50, [0, 10, 20, 30], [0, 3, 3, 0])
     np.testing.assert_allclose(ring[:, 1], lid_y, atol=1e-9)

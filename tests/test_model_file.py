@@ -437,6 +437,6 @@ def test_a_gaze_model_keeps_its_scheme_name(tmp_path):
     model = build_actor_model([frames[i] for i in idx], pts, scheme, config, frame_indices=idx)
     save_model(model, tmp_path / "gaze.fdm")
     back = load_model(tmp_path / "gaze.fdm")
-    assert back.scheme == scheme and back.reference.shape == (81, 2)
+    assert back.scheme == scheme and back.reference.shape == (85, 2)
     # the meta's n_points is read with the name: 70 markers stay markers
     assert _meta(_entries(tmp_path / "gaze.fdm"))["scheme"]["name"] == "dlib68_iris"

@@ -69,22 +69,29 @@ _IRIS_GROUPS: dict[str, tuple[int, ...]] = {
     "irises": (68, 69),
 }
 #: dlib68_iris's warp lines: dlib68's, and in each eye corner -> ring -> iris -> ring ->
-#: corner (the ring points 77-80 follow the forehead's 70-76), so that the field warp that
+#: corner and ring -> iris -> ring from lid to lid (the ring points 77-84 follow the
+#: forehead's 70-76), so that the field warp that
 #: aligns the prototypes carries each one's iris onto the reference iris (without them every
 #: prototype keeps its own gaze in the model, a blend of several shows ghost irises, and the
 #: target warp moves an iris that is not where its point is).
 _IRIS_CHAINS: tuple[tuple[int, ...], ...] = (
     *_DLIB_CHAINS,
     (36, 77, 68, 78, 39),
-    (42, 79, 69, 80, 45),
+    (79, 68, 80),
+    (42, 81, 69, 82, 45),
+    (83, 69, 84),
 )
 #: Ring points beside each iris, along its eye, in eye widths from the iris centre (a little
-#: more than the iris radius, :data:`facedetail.tracking._iris.IRIS_RADIUS` = 0.24): the
-#: warp mesh's triangles between them carry the whole iris disc with its centre.  With the
-#: centre alone the disc's edges lie in triangles of the lids and corners, which do not move:
-#: the pupil followed a gaze sweep, the iris's outline stayed (MediaPipe's gaze in the output
-#: moved 0.03-0.25 of the commanded change on woman-eyes and man-pucker).
+#: more than the iris radius, :data:`facedetail.tracking._iris.IRIS_RADIUS` = 0.24), and
+#: above and below it near the lids (:data:`_RING_V`): the warp mesh's triangles between
+#: them carry the whole iris disc with its centre, and only thin bands along the lids shear.
+#: With the centre alone the disc's edges lie in triangles of the lids and corners, which do
+#: not move: the pupil followed a gaze sweep, the iris's outline stayed (MediaPipe's gaze in
+#: the output moved 0.03-0.25 of the commanded change on woman-eyes and man-pucker); with
+#: the side points only, the iris moved as a parallelogram sheared between the lids.
 IRIS_RING = 0.28
+#: Heights (fractions of the lid gap from the upper lid) of the ring points above and below.
+_RING_V = (0.1, 0.9)
 #: The ring points stay this far (eye widths) inside the corners.
 _RING_MARGIN = 0.04
 #: dlib68's upper and lower inner-lip midpoints (the mouth opening is their distance).
@@ -220,16 +227,16 @@ class PointScheme:
     def n_extended(self) -> int:
         """Points per frame after :meth:`extend` (forehead and iris-ring points added)."""
         layout = self._layout
-        ring = 4 if layout is not None and layout.iris_ring else 0
+        ring = 8 if layout is not None and layout.iris_ring else 0
         return self.n_points + self._n_forehead + ring
 
     def extend(self, points: np.ndarray) -> np.ndarray:
         """Add the derived points: the forehead (dlib68), then the iris rings (dlib68_iris).
 
         The ring points lie beside each iris along its eye (:data:`IRIS_RING` eye widths
-        from the centre, at the centre's height between the lids), the subject's right
-        eye's image-left then image-right one, then the left eye's: 77-80 for
-        ``dlib68_iris``.
+        from the centre, at the centre's height between the lids), image-left then
+        image-right, then above and below it near the lids: 77-80 for the subject's
+        right eye, 81-84 for the left, in ``dlib68_iris``.
 
         Parameters
         ----------
@@ -328,17 +335,20 @@ class PointScheme:
 
 
 def _iris_ring(points: np.ndarray) -> np.ndarray:
-    """Two points beside each iris (68, 69) along its eye, (..., 4, 2); see :data:`IRIS_RING`."""
+    """Four points around each iris (68, 69) in its eye, (..., 8, 2); see :data:`IRIS_RING`."""
     from .tracking._iris import eye_coordinates, from_eye_coordinates
 
-    local = eye_coordinates(points[..., :68, :], points[..., 68:70, :])  # (..., 2, 2)
-    ring = np.repeat(local, 2, axis=-2)  # right, right, left, left
-    ring[..., 0::2, 0] -= IRIS_RING
-    ring[..., 1::2, 0] += IRIS_RING
-    ring[..., 0] = np.clip(ring[..., 0], _RING_MARGIN, 1.0 - _RING_MARGIN)
-    first = from_eye_coordinates(points[..., :68, :], ring[..., 0::2, :])  # image-left ones
-    second = from_eye_coordinates(points[..., :68, :], ring[..., 1::2, :])
-    return np.stack([first[..., 0, :], second[..., 0, :], first[..., 1, :], second[..., 1, :]], -2)
+    eyes = points[..., :68, :]
+    local = eye_coordinates(eyes, points[..., 68:70, :])  # (..., 2 eyes, (u, v))
+    out = []
+    for du, v in ((-IRIS_RING, None), (IRIS_RING, None), (0.0, _RING_V[0]), (0.0, _RING_V[1])):
+        at = local.copy()
+        at[..., 0] = np.clip(at[..., 0] + du, _RING_MARGIN, 1.0 - _RING_MARGIN)
+        if v is not None:
+            at[..., 1] = v
+        out.append(from_eye_coordinates(eyes, at))  # (..., 2 eyes, 2)
+    ring = np.stack(out, axis=-3)  # (..., 4 kinds, 2 eyes, 2)
+    return np.concatenate([ring[..., :, 0, :], ring[..., :, 1, :]], axis=-2)
 
 
 def layout_points(name: str) -> int | None:
