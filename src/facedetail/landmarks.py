@@ -110,8 +110,10 @@ _FOREHEAD = np.array(
     ]
 )
 #: Weight of each iris centre in eq 12 (:attr:`PointScheme.point_weights`), against 1 for
-#: every other point.
-IRIS_WEIGHT = 1.0
+#: every other point.  Measured (benchmarks/gaze.py, held-out frames, MediaPipe's iris):
+#: 4 is at least as good as 1 and 16 on woman-eyes and man-pucker, and best on their
+#: most-aside frames; 1 leaves a gaze of 2-4 px among 20-odd moving points of a region.
+IRIS_WEIGHT = 4.0
 #: A marker set's face outline is its convex hull, enlarged by this factor about its centre
 #: (markers sit on the skin, not at its edge).
 _HULL_GROWTH = 1.08
