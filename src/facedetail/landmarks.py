@@ -10,12 +10,13 @@ forehead stretches between the moving brows and a still hairline.
 ``dlib68_iris`` is ``dlib68`` with the two iris centres appended (68: the
 subject's right iris, inside points 36-41; 69: the left, inside 42-47), in
 their own ``irises`` group: gaze as control points.  They are vertices of the
-piecewise-affine mesh, take part in the weights and in two Beier–Neely lines
-per eye (corner, iris, corner: the prototypes' irises are aligned onto the
-reference's), but they are not part of the eye outlines (the inner-feature
-polygons, which stay the lids).  It has 70 points, a count that marker files can have too, so it is
-only ever chosen by its name (stored in track and model files), never by the
-count.
+piecewise-affine mesh and take part in the weights (with :data:`IRIS_WEIGHT`);
+four derived ring points around each iris (77-84, after the forehead's 70-76)
+make the mesh carry the whole iris disc, and Beier–Neely lines through them
+align the prototypes' irises onto the reference's.  They are not part of the
+eye outlines (the inner-feature polygons, which stay the lids).  It has 70
+points, a count that marker files can have too, so it is only ever chosen by
+its name (stored in track and model files), never by the count.
 
 ``markers`` is any other set of points (a user's mocap markers, say): the
 stable points are the ones the marker file names, all points otherwise; the
