@@ -458,3 +458,46 @@ def test_load_drive_retargets_with_the_feature_transfer_unless_asked(tmp_path):
     assert np.allclose(plain.points, retarget(driver, 0, actor, model.scheme))
     with pytest.raises(InputError, match="transfer must be one of features, similarity"):
         load_drive(path, model, "yes", transfer="affine")
+
+
+@pytest.fixture(scope="module")
+def iris_model():
+    """The synthetic actor with the eye centres as its iris points (dlib68_iris)."""
+    from facedetail.actor import build_actor_model
+    from facedetail.landmarks import scheme_for
+
+    s = synthetic_model()
+    pts = s.points[s.prototypes]
+    irises = np.stack([pts[:, 36:42].mean(axis=1), pts[:, 42:48].mean(axis=1)], axis=1)
+    frames = [s.frames[i] for i in s.prototypes]
+    scheme = scheme_for(70, name="dlib68_iris")
+    return build_actor_model(
+        frames, np.concatenate([pts, irises], axis=1), scheme, frame_indices=s.prototypes
+    )
+
+
+def test_an_unnamed_70_point_file_does_not_drive_a_gaze_model(tmp_path, iris_model):
+    points = np.repeat(iris_model.points[:1], 3, axis=0)
+    path = _write_points(tmp_path / "markers.json", points)  # no scheme: a marker set
+    with pytest.raises(InputError, match=r"markers.json: its points are markers, the model's "
+                       r"dlib68_iris"):  # fmt: skip
+        load_drive(path, iris_model, "yes")
+
+
+def test_a_retargeted_gaze_is_the_drivers_eye_fraction(tmp_path, iris_model):
+    from facedetail.io import Track, write_track
+    from facedetail.tracking._iris import transfer_gaze
+
+    neutral = iris_model.points[0]
+    driver = np.repeat(neutral[None] * 1.1 + 5.0, 4, axis=0)  # another face: bigger, moved
+    eye = driver[0, 39] - driver[0, 36]
+    driver[1:, 68:70] += 0.1 * eye  # the driver looks aside
+    path = tmp_path / "driver.npz"
+    write_track(path, Track(driver, np.ones(4, bool), scheme="dlib68_iris"))
+    drive = load_drive(path, iris_model, "yes")
+    expected = transfer_gaze(driver, 0, drive.points, neutral)
+    np.testing.assert_allclose(drive.points[:, 68:70], expected)
+    # the actor's irises moved along its eye by about the driver's fraction of it
+    moved = drive.points[1, 68:70] - drive.points[0, 68:70]
+    actor_eye = np.linalg.norm(neutral[39] - neutral[36])
+    assert np.all(np.abs(moved[:, 0] / actor_eye - 0.1) < 0.03), moved

@@ -241,7 +241,9 @@ def _temporal_weights(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Weights (T, R, n) and RMS misses (T, R) of every region in every frame."""
     sets = synth.weight_sets(whole_face)
-    w, miss = clip_weights(synth.model.canvas_points, sets, targets, lam, progress)
+    w, miss = clip_weights(
+        synth.model.canvas_points, sets, targets, lam, progress, point_weights=synth.point_weights
+    )
     if whole_face:
         return np.repeat(w, synth.n_regions, axis=1), np.repeat(miss, synth.n_regions, axis=1)
     return w, miss

@@ -608,15 +608,20 @@ def _source_track(spec: _Spec):
     from .tracking import align_track, frames_named, track_source
 
     source = open_source(spec.input)
+    asked = getattr(spec.args, "gaze", None)
     if spec.args.points:
+        if asked is not None:
+            raise InputError("--gaze applies to dlib's tracking, not to the points of --points")
         track = align_track(read_track(spec.args.points), source, spec.args.points)
         note = f"{Path(spec.args.points).name} (as given)"
     else:
-        from .tracking import check_smooth
+        from .tracking import GAZE_DEFAULT, check_smooth
 
-        track = track_source(source, spec.args.smooth)
+        gaze = GAZE_DEFAULT if asked is None else asked == "on"
+        track = track_source(source, spec.args.smooth, gaze=gaze)
         smooth = check_smooth(spec.args.smooth, source.kind)
         note = f"dlib, stabilized along optical flow (--smooth {smooth:g})"
+        note += ", with the irises (--gaze on)" if gaze else ""
     found = track.found
     if not found.any():
         raise InputError(f"{source.path}: no face found in any of its {len(found)} frames")
@@ -677,7 +682,10 @@ def _plan_body(spec: _Spec, *deps) -> _Result:
 
     a = spec.args
     model, synth = _synthesizer(Path(spec.input), spec.settings["synthesis"])
-    drive = load_drive(spec.drive, model, a.retarget, a.driver_neutral, a.smooth)
+    from .tracking import gaze_tracker
+
+    tracker = gaze_tracker(gaze=True) if model.scheme.irises else None  # the model's points
+    drive = load_drive(spec.drive, model, a.retarget, a.driver_neutral, a.smooth, tracker=tracker)
     if not drive.found.all():
         warnings.warn(
             f"no whole face in {int((~drive.found).sum())} of {len(drive.found)} frames "

@@ -19,6 +19,7 @@ from .actor import ActorModel
 from .alignment import apply_affine, fit_similarity, invert_affine
 from .composite import FILLS, Fill
 from .errors import InputError
+from .landmarks import scheme_for
 
 if TYPE_CHECKING:
     from .animation import Plan
@@ -513,6 +514,13 @@ def load_drive(
         own = _same_file(source.path, model.source)
         video = source.path
     check_point_count(track.points, model, str(path))
+    # 70 points are dlib68_iris only by name: an unnamed 70-point file is a marker set.
+    named = track.scheme or scheme_for(track.points.shape[-2], track.stable).name
+    if "dlib68_iris" in (named, model.scheme.name) and named != model.scheme.name:
+        raise InputError(
+            f"{path}: its points are {named}, the model's {model.scheme.name} "
+            "(the same count, another meaning)"
+        )
     found = track.found
     if not found.any():
         raise InputError(f"{path}: no face found in any of its {len(found)} frames")
@@ -530,6 +538,12 @@ def load_drive(
             raise InputError(f"--driver-neutral: {path} has no face in frame {driver_neutral}")
         apply_retarget = retarget_features if transfer == "features" else by_similarity
         driven = apply_retarget(points, driver_neutral, model.points[0], model.scheme)
+        irises = list(model.scheme.irises)
+        if irises:
+            # Gaze as a fraction of the eye, placed inside the actor's (retargeted) eyes.
+            from .tracking._iris import transfer_gaze
+
+            driven[:, irises] = transfer_gaze(points, driver_neutral, driven, model.points[0])
     head = None
     if pose == "driver":
         head = driver_pose(points, model, driver_neutral if do_retarget else None)

@@ -602,7 +602,7 @@ class Synthesizer:
         self._point_sets = _region_points(model, self.min_points)
         # Eq 12's target-independent half (centred matrices, Gram matrices), once per model.
         self._eq12 = {
-            whole: FrameWeights(model.canvas_points, self.weight_sets(whole))
+            whole: FrameWeights(model.canvas_points, self.weight_sets(whole), self.point_weights)
             for whole in (False, True)
         }
 
@@ -655,6 +655,16 @@ class Synthesizer:
     grids = _view("_masks", "grids", "Region masks at every band resolution.")
     support = _view("_masks", "support", "Per region, the tiles its mask reaches.")
     point_sets = property(lambda self: self._point_sets, doc="Eq 12's points of every region.")
+
+    @property
+    def point_weights(self) -> np.ndarray | None:
+        """Every canvas point's weight in eq 12-15 (the scheme's; None when all are 1).
+
+        The iris centres of ``dlib68_iris`` weigh more than one point each: gaze
+        moves them a few pixels where a smile moves the lips tens.
+        """
+        w = self._model.scheme.point_weights
+        return None if bool((w == 1).all()) else w
 
     @property
     def min_points(self) -> int:
