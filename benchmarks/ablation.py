@@ -16,8 +16,9 @@ held-out frames (``--max-frames``, an even sample of the frames at least
 
 Flicker is measured as :func:`run_evaluation` measures it (the clip animated
 by its own track, high-band frame-to-frame change over the real clip's), over
-the whole clip by default, or over ``--flicker-frames`` consecutive frames from
-the clip's middle (the real clip's change over the same span).
+the whole clip by default, or, for a clip longer than ``--flicker-frames``,
+over that many consecutive frames from the clip's middle (the real clip's
+change taken over the same span).
 
 The goal check (issue 12) on each clip and configuration, for every mode:
 detail >= 0.9, detail_corr >= blend's, SSIM >= regional_blend's - 0.005,
@@ -245,7 +246,10 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default="/tmp/ablation-cache")
     ap.add_argument("--max-frames", type=int, default=12, help="held-out frames per clip")
     ap.add_argument(
-        "--flicker-frames", type=int, default=None, help="animate this span (default: whole clip)"
+        "--flicker-frames",
+        type=int,
+        default=None,
+        help="animate at most this many frames (default: the whole clip)",
     )
     ap.add_argument("--only", default="", help="comma-separated clip names (no suffix)")
     args = ap.parse_args(argv)
@@ -277,12 +281,16 @@ def main(argv=None) -> int:
         if models["none"].prototype_frames != models["flow"].prototype_frames:
             raise SystemExit(f"{clip.stem}: the two models chose different prototypes")
         entry["prototype_frames"] = list(models["none"].prototype_frames)
+        # a span as long as the clip is the whole clip (and its cached reports stay valid)
+        found = int(track.found.sum())
+        span = args.flicker_frames if args.flicker_frames and args.flicker_frames < found else None
+        entry["flicker"] = "whole clip" if span is None else f"{span} middle frames of {found}"
         frames = None
         for name, texture, colour in CONFIGS:
             print(f"{clip.stem}: evaluate {name}", file=sys.stderr)
             out = cache / clip.stem / name
             report = evaluate_cached(
-                source, track, models[texture], colour, out, args.max_frames, args.flicker_frames
+                source, track, models[texture], colour, out, args.max_frames, span
             )
             if frames is not None and report["frames"] != frames:
                 raise SystemExit(f"{clip.stem}: {name} was evaluated on other frames")
