@@ -240,6 +240,68 @@ def decide(goals: dict, decide_on, confirm_on) -> dict:
     }
 
 
+NAMES = {
+    "detail": "detail",
+    "detail_corr": "detail_corr",
+    "ssim": "SSIM",
+    "delta_e": "ΔE",
+    "lip_chroma": "lip chroma",
+    "flicker": "flicker",
+}
+
+
+def _fmt(v: float, col: str) -> str:
+    return f"{v:.4f}" if col == "ssim" else f"{v:.3f}"
+
+
+def markdown(result: dict) -> str:
+    """The tables of ``result`` (one per clip, the goal check, the decision) as Markdown."""
+    lines = []
+    for clip, entry in result["clips"].items():
+        lines += [
+            f"### {clip}",
+            "",
+            f"Held-out frames {entry['held_out_frames']}; flicker: {entry['flicker']}.",
+            "",
+            "| config | mode | " + " | ".join(NAMES[c] for c in COLUMNS) + " |",
+            "|---|---|" + "---|" * len(COLUMNS),
+        ]
+        for name, *_ in CONFIGS:
+            goals = result["goal"][clip][name]
+            for mode, row in entry["configs"][name]["table"].items():
+                cells = []
+                for c in COLUMNS:
+                    text = _fmt(row[c], c)
+                    cells.append(text if goals[mode]["criteria"][c]["pass"] else f"*{text}*")
+                mark = " ✓" if goals[mode]["passes"] else ""
+                lines.append(f"| {name} | {mode}{mark} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += [
+        "### Goal check",
+        "",
+        "Per clip and configuration, the failed criteria of every mode with their "
+        "shortfall (— : every criterion met).",
+        "",
+        "| clip | config | " + " | ".join(MODES) + " |",
+        "|---|---|" + "---|" * len(MODES),
+    ]
+    for clip, per_config in result["goal"].items():
+        for name, goals in per_config.items():
+            cells = []
+            for mode in MODES:
+                g = goals[mode]
+                cells.append(
+                    "—"
+                    if g["passes"]
+                    else ", ".join(
+                        f"{NAMES[k]} −{g['criteria'][k]['short']:.3g}" for k in g["failed"]
+                    )
+                )
+            lines.append(f"| {clip} | {name} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default="/work/shared/data/clips")
@@ -252,6 +314,7 @@ def main(argv=None) -> int:
         help="animate at most this many frames (default: the whole clip)",
     )
     ap.add_argument("--only", default="", help="comma-separated clip names (no suffix)")
+    ap.add_argument("--markdown", help="also write the tables to this Markdown file")
     args = ap.parse_args(argv)
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
@@ -310,6 +373,8 @@ def main(argv=None) -> int:
     confirm_on = [c for c in result["goal"] if c not in DECIDE]
     if decide_on:
         result["decision"] = decide(result["goal"], decide_on, confirm_on)
+    if args.markdown:
+        Path(args.markdown).write_text(markdown(result), encoding="utf-8")
     print(json.dumps(result, indent=1))
     return 0
 

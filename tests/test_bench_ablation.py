@@ -57,3 +57,17 @@ def test_decision_uses_the_deciding_clips_and_reports_the_others():
     assert (d["config"], d["mode"], d["failures_on_decide"]) == ("both", "enhance", 0)
     assert not d["confirmed"]
     assert d["confirmed_on"]["c"]["failed"] == {"detail": pytest.approx(0.05)}
+
+
+def test_markdown_marks_the_failed_cells_and_the_passing_modes():
+    rows = _rows(_row(0.93, 0.61, 0.916, 2.5, 1.0, 1.0))
+    entry = {
+        "held_out_frames": [5, 9],
+        "flicker": "whole clip",
+        "configs": {name: {"table": rows} for name, *_ in ablation.CONFIGS},
+    }
+    goals = {name: ablation.goal_check(rows) for name, *_ in ablation.CONFIGS}
+    text = ablation.markdown({"clips": {"a": entry}, "goal": {"a": goals}})
+    assert "| before | enhance ✓ | 0.930 | 0.610 | 0.9160 | 2.500 | 1.000 | 1.000 |" in text
+    assert "| before | stats | 0.950 | *0.500* | *0.8000* |" in text
+    assert "| a | both | — | detail_corr −0.1, SSIM −0.115" in text
