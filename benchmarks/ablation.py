@@ -236,7 +236,7 @@ def decide(goals: dict, decide_on, confirm_on) -> dict:
             for f, r, n, m in scores[:8]
         ],
         "confirmed_on": confirm,
-        "confirmed": all(v["passes"] for v in confirm.values()),
+        "confirmed": bool(confirm) and all(v["passes"] for v in confirm.values()),
     }
 
 
