@@ -30,7 +30,9 @@ smallest summed shortfall relative to each threshold; it is then checked on
 the other clips.
 
 Tracks, models and the evaluation reports (with their pictures) are cached
-under ``--cache``: a rerun never tracks, builds or evaluates again.
+under ``--cache``: a rerun never tracks, builds or evaluates again
+(``--reuse`` takes the cached reports whatever flicker span they were made
+with; the span of each clip is in the output).
 
 Usage::
 
@@ -119,8 +121,14 @@ def flicker_span(ev, source, track, modes, animation, span: int | None) -> tuple
     return out, [found[0], found[-1]]
 
 
-def evaluate_cached(source, track, model, colour: str, out: Path, max_frames, span) -> dict:
-    """One configuration's report (``report.json`` plus pictures in ``out``), made once."""
+def evaluate_cached(
+    source, track, model, colour: str, out: Path, max_frames, span, reuse: bool = False
+) -> dict:
+    """One configuration's report (``report.json`` plus pictures in ``out``), made once.
+
+    A cached report is used when it was made with the same ``max_frames`` and
+    flicker ``span`` (with ``reuse``: whatever its flicker span).
+    """
     from facedetail.animation import AnimationSettings
     from facedetail.errors import ClampWarning
     from facedetail.evaluation import EvaluationConfig, Evaluator, run_evaluation
@@ -131,7 +139,8 @@ def evaluate_cached(source, track, model, colour: str, out: Path, max_frames, sp
     if path.exists():
         report = json.loads(path.read_text())
         done = report.get("ablation", {})
-        if done.get("flicker_span") == span and done.get("max_frames") == max_frames:
+        same_span = reuse or done.get("flicker_span") == span
+        if same_span and done.get("max_frames") == max_frames:
             return report
     synth = Synthesizer(model, SynthesisSettings(colour=colour))
     config = EvaluationConfig(modes=MODES, max_frames=max_frames, flicker=False)
@@ -314,6 +323,11 @@ def main(argv=None) -> int:
         help="animate at most this many frames (default: the whole clip)",
     )
     ap.add_argument("--only", default="", help="comma-separated clip names (no suffix)")
+    ap.add_argument(
+        "--reuse",
+        action="store_true",
+        help="use cached reports whatever their flicker span (each clip's span is reported)",
+    )
     ap.add_argument("--markdown", help="also write the tables to this Markdown file")
     args = ap.parse_args(argv)
     cache = Path(args.cache)
@@ -325,7 +339,7 @@ def main(argv=None) -> int:
     result = {
         "benchmark": "ablation",
         "max_frames": args.max_frames,
-        "flicker_frames": args.flicker_frames or "whole clip",
+        "flicker_frames": "per clip, see clips.*.flicker",
         "configs": {n: {"texture": t, "colour": c} for n, t, c in CONFIGS},
         "clips": {},
         "goal": {},
@@ -347,17 +361,24 @@ def main(argv=None) -> int:
         # a span as long as the clip is the whole clip (and its cached reports stay valid)
         found = int(track.found.sum())
         span = args.flicker_frames if args.flicker_frames and args.flicker_frames < found else None
-        entry["flicker"] = "whole clip" if span is None else f"{span} middle frames of {found}"
         frames = None
         for name, texture, colour in CONFIGS:
             print(f"{clip.stem}: evaluate {name}", file=sys.stderr)
             out = cache / clip.stem / name
             report = evaluate_cached(
-                source, track, models[texture], colour, out, args.max_frames, span
+                source, track, models[texture], colour, out, args.max_frames, span, args.reuse
             )
             if frames is not None and report["frames"] != frames:
                 raise SystemExit(f"{clip.stem}: {name} was evaluated on other frames")
             frames = report["frames"]
+            first, last = report["ablation"]["flicker_frames"]
+            flicker = (
+                "whole clip"
+                if last - first + 1 >= found
+                else f"frames {first}-{last} ({last - first + 1} of {found})"
+            )
+            if entry.setdefault("flicker", flicker) != flicker:
+                raise SystemExit(f"{clip.stem}: {name}'s flicker is over other frames")
             entry["configs"][name] = {
                 "table": table(report),
                 "seconds": report["seconds"],
