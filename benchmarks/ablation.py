@@ -286,6 +286,21 @@ def markdown(result: dict) -> str:
                 lines.append(f"| {name} | {mode}{mark} | " + " | ".join(cells) + " |")
         lines.append("")
     lines += [
+        "### Timings (s, wall clock, nice 15 on the shared 2-core machine)",
+        "",
+        "| clip | track | build none | build flow | "
+        + " | ".join(f"{n} frames | {n} flicker" for n, *_ in CONFIGS)
+        + " |",
+        "|---|---|---|---|" + "---|---|" * len(CONFIGS),
+    ]
+    for clip, entry in result["clips"].items():
+        cells = [entry["track_s"], entry["build_s"]["none"], entry["build_s"]["flow"]]
+        for name, *_ in CONFIGS:
+            c = entry["configs"][name]
+            cells += [c["seconds_frames"], c["seconds_flicker"]]
+        lines.append(f"| {clip} | " + " | ".join(f"{v:g}" for v in cells) + " |")
+    lines += [
+        "",
         "### Goal check",
         "",
         "Per clip and configuration, the failed criteria of every mode with their "
@@ -347,14 +362,25 @@ def main(argv=None) -> int:
     for clip in clips:
         print(f"{clip.stem}: track", file=sys.stderr)
         source, track, t_track = track_cached(clip, cache)
-        entry = {"track_s": round(t_track, 1), "build_s": {}, "configs": {}}
+        # the seconds of the tracking and the builds, kept beside them (a cached one costs 0)
+        times_path = cache / f"{clip.stem}.seconds.json"
+        times = json.loads(times_path.read_text()) if times_path.exists() else {}
+        if t_track:
+            times["track"] = round(t_track, 1)
         models = {}
         for texture in ("none", "flow"):
             print(f"{clip.stem}: model texture={texture}", file=sys.stderr)
             models[texture], dt = model_cached(
                 source, track, texture, cache / f"{clip.stem}.{texture}.fdm"
             )
-            entry["build_s"][texture] = round(dt, 1)
+            if dt:
+                times[f"build_{texture}"] = round(dt, 1)
+        times_path.write_text(json.dumps(times))
+        entry = {
+            "track_s": times.get("track", float("nan")),
+            "build_s": {t: times.get(f"build_{t}", float("nan")) for t in ("none", "flow")},
+            "configs": {},
+        }
         if models["none"].prototype_frames != models["flow"].prototype_frames:
             raise SystemExit(f"{clip.stem}: the two models chose different prototypes")
         entry["prototype_frames"] = list(models["none"].prototype_frames)

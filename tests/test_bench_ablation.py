@@ -64,10 +64,16 @@ def test_markdown_marks_the_failed_cells_and_the_passing_modes():
     entry = {
         "held_out_frames": [5, 9],
         "flicker": "whole clip",
-        "configs": {name: {"table": rows} for name, *_ in ablation.CONFIGS},
+        "track_s": 4.5,
+        "build_s": {"none": 60.0, "flow": 70.5},
+        "configs": {
+            name: {"table": rows, "seconds_frames": 30.0, "seconds_flicker": 200.0}
+            for name, *_ in ablation.CONFIGS
+        },
     }
     goals = {name: ablation.goal_check(rows) for name, *_ in ablation.CONFIGS}
     text = ablation.markdown({"clips": {"a": entry}, "goal": {"a": goals}})
     assert "| before | enhance ✓ | 0.930 | 0.610 | 0.9160 | 2.500 | 1.000 | 1.000 |" in text
     assert "| before | stats | 0.950 | *0.500* | *0.8000* |" in text
     assert "| a | both | — | detail_corr −0.1, SSIM −0.115" in text
+    assert "| a | 4.5 | 60 | 70.5 | 30 | 200 |" in text
