@@ -35,6 +35,7 @@ const S = {
   errors: [],
   renders: 0,
   idleResolvers: [],
+  decoding: 0, // responses received, not drawn yet
   // The region overlay: labels (region + 1 per frame pixel) warped like the face shown.
   regions: { labels: null, key: "", inFlight: false, dirty: false, fetched: 0 },
 };
@@ -138,8 +139,14 @@ async function send() {
       const blob = await res.blob();
       // The server is free again: send the newest points now, decode and draw meanwhile.
       S.inFlight = null;
+      S.decoding += 1; // idle() waits for this image too, not only for the server
       if (S.dirty) send();
-      const bitmap = await createImageBitmap(blob);
+      let bitmap;
+      try {
+        bitmap = await createImageBitmap(blob);
+      } finally {
+        S.decoding -= 1;
+      }
       if (req.seq > S.drawnSeq) {
         draw(bitmap, meta);
         const drawT = performance.now();
@@ -173,7 +180,7 @@ async function send() {
 }
 
 function settleIdle() {
-  if (S.inFlight || S.dirty || S.regions.inFlight) return;
+  if (S.inFlight || S.dirty || S.decoding || S.regions.inFlight) return;
   const r = S.idleResolvers;
   S.idleResolvers = [];
   r.forEach((f) => f());
