@@ -393,6 +393,23 @@ def _check_prototypes(
         )
 
 
+def _aligned(frames, points, scheme: PointScheme, config: BuildConfig, progress):
+    """The prototypes aligned onto the reference shape as ``config`` says (the neutral first)."""
+    return align_prototypes(
+        frames,
+        points,
+        scheme,
+        neutral=0,
+        reference=config.reference,
+        margin=config.margin,
+        warp_params=config.warp,
+        interpolation=config.interpolation,
+        progress=progress,
+        texture=config.texture,
+        align=config.align,
+    )
+
+
 def build_actor_model(
     frames: Sequence[np.ndarray],
     points: np.ndarray,
@@ -440,19 +457,7 @@ def build_actor_model(
     timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
-    al = align_prototypes(
-        frames,
-        points,
-        scheme,
-        neutral=0,
-        reference=config.reference,
-        margin=config.margin,
-        warp_params=config.warp,
-        interpolation=config.interpolation,
-        progress=wrap,
-        texture=config.texture,
-        align=config.align,
-    )
+    al = _aligned(frames, points, scheme, config, wrap)
     shape = al.images.shape[1:3]
     if min(shape) < max(config.grid, 2 ** (config.levels + 1)):
         raise InputError(
