@@ -148,9 +148,9 @@ def test_statistics_matching_picks_the_closest_sigma(syn):
 
 
 @pytest.mark.parametrize("shape", [(6, 5), (3, 5)])  # (3, 5): a tile row with no pixel
-def test_the_tile_kernel_is_the_definition(shape):
+def test_the_blend_by_tile_rows_is_the_definition(shape):
     from facedetail.synthesis import _masks
-    from facedetail.synthesis.synthesizer import _regions
+    from facedetail.synthesis.synthesizer import _blend_rows
 
     rng = np.random.default_rng(11)
     n_regions, n, grid = 3, 5, 4
@@ -159,24 +159,61 @@ def test_the_tile_kernel_is_the_definition(shape):
     stacks = rng.random((2, n, *shape)).astype(np.float32)
     w = rng.dirichlet(np.ones(n), size=n_regions)
     w[2, [0, 3]] = 0.0  # sparse weights
-    first = rng.integers(0, n, (2, n_regions, grid, grid)).astype(np.int32)
-    second = rng.integers(0, n, first.shape).astype(np.int32)
-    fade = np.where(rng.random(first.shape) < 0.5, 0.0, rng.random(first.shape)).astype(np.float32)
-    sel = type("Sel", (), {"first": first, "second": second, "fade": fade})()
-    kind = np.array([0, 1, 2], np.int8)
-    groups = np.array([1, 0])
+    blend = np.array([True, False, True])
     ref = np.zeros((2, *shape))
-    rows, cols = grid_.tile_row[:, None], grid_.tile_col[None, :]
     for b in range(2):
-        q = groups[b]
-        chosen = np.take_along_axis(stacks[b], first[q, 1][rows, cols][None], 0)[0]
-        other = np.take_along_axis(stacks[b], second[q, 1][rows, cols][None], 0)[0]
-        t = fade[q, 1][rows, cols]
-        ref[b] += grid_.dense[1] * ((1 - t) * chosen + t * other)
-        ref[b] += grid_.dense[2] * np.tensordot(w[2], stacks[b], axes=1)
-    for parallel in (False, True):
-        out = _regions(stacks, groups, grid_, kind, w, sel, parallel=parallel)
-        np.testing.assert_allclose(out, ref, rtol=1e-5, atol=1e-6)
+        for r in np.flatnonzero(blend):
+            ref[b] += grid_.dense[r] * np.tensordot(w[r], stacks[b], axes=1)
+    np.testing.assert_allclose(_blend_rows(stacks, grid_, blend, w), ref, rtol=1e-5, atol=1e-6)
+
+
+def test_the_serial_blend_kernel_is_the_parallel_one():
+    from facedetail.synthesis import _kernels
+
+    rng = np.random.default_rng(11)
+    stack = rng.random((5, 9, 7)).astype(np.float32)
+    index = rng.integers(0, 3, (2, 9, 7)).astype(np.int32)
+    weight = rng.random((2, 9, 7)).astype(np.float32)
+    weight[1, :3] = 0.0  # pixels covered by one region only
+    w = rng.dirichlet(np.ones(5), size=3)
+    skip = np.array([False, True, False])
+    out = [np.empty((9, 7), np.float32) for _ in range(2)]
+    _kernels._blend_kernel(stack, index, weight, w, skip, out[0])
+    _kernels._blend_kernel_serial(stack, index, weight, w, skip, out[1])
+    np.testing.assert_array_equal(out[0], out[1])
+    ref = np.zeros((9, 7))
+    for j in range(2):
+        for y in range(9):
+            for x in range(7):
+                r = index[j, y, x]
+                if weight[j, y, x] > 0 and not skip[r] and (j == 0 or weight[0, y, x] > 0):
+                    ref[y, x] += weight[j, y, x] * (w[r] @ stack[:, y, x])
+    np.testing.assert_allclose(out[1], ref, rtol=1e-5, atol=1e-6)
+
+
+# ------------------------------------------------------------------ the warp
+def test_the_default_warp_reaches_every_target_point(synth, syn):
+    model = syn.model
+    # A prototype's own shape, on whole pixels: the map at a vertex's pixel is its affine
+    # value there, exactly.
+    target = np.round(model.canvas_points[3])
+    h, w = model.canvas_shape
+    inside = ((target >= 0) & (target <= [w - 1, h - 1])).all(axis=1)
+    # Closed lips put inner-lip triangles on one line: there the map is ambiguous (the
+    # reference's lip gap folds to nothing), so their vertices are left out.
+    tri = synth._arrays.mesh.triangles
+    v = synth._arrays.mesh.vertices(target)
+    a, b, c = v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]]
+    flat = ((b - a)[:, 0] * (c - a)[:, 1] - (c - a)[:, 0] * (b - a)[:, 1]) == 0
+    on_a_line = np.unique(tri[flat])
+    inside[on_a_line[on_a_line < len(target)]] = False
+    assert inside.sum() > 50
+    tx, ty = target[inside].astype(int).T
+    src = synth.warp_map(target)
+    np.testing.assert_allclose(src[ty, tx], model.reference[inside], atol=1e-3)
+    # The thesis's field warp is smooth between the lines, so it does not reach them.
+    field = synth.replace(warp="beier_neely", warp_step=1).warp_map(target)
+    assert np.abs(field[ty, tx] - model.reference[inside]).max() > 0.05
 
 
 @pytest.mark.parametrize("shape", [(40, 30), (5, 4)])  # (5, 4): windows widened, overlapping

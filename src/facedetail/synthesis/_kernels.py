@@ -22,9 +22,66 @@ __all__: list[str] = []
 
 
 @numba.njit(parallel=True, cache=True)
-def _regions_kernel(
+def _gather_bands_kernel(
+    stacks, groups, index, weight, tile_row, tile_col, first, second, fade, skip, out
+):  # pragma: no cover - compiled
+    """Selected high bands of one resolution: Σ_j mask_j · band[first], cross-faded.
+
+    For every pixel, the regions covering it (``index``, ``weight``) each give
+    the value of the prototype their selection names for the pixel's tile.
+    """
+    n_bands = stacks.shape[0]
+    k_max, h, w = index.shape
+    for y in numba.prange(h):
+        ty = tile_row[y]
+        for x in range(w):
+            tx = tile_col[x]
+            for b in range(n_bands):
+                out[b, y, x] = 0.0
+            for j in range(k_max):
+                wgt = weight[j, y, x]
+                if wgt == 0.0:
+                    break
+                r = index[j, y, x]
+                if skip[r]:
+                    continue
+                for b in range(n_bands):
+                    q = groups[b]
+                    v = stacks[b, first[q, r, ty, tx], y, x]
+                    a = fade[q, r, ty, tx]
+                    if a > 0.0:
+                        v = (1.0 - a) * v + a * stacks[b, second[q, r, ty, tx], y, x]
+                    out[b, y, x] += wgt * v
+
+
+@numba.njit(parallel=True, cache=True)
+def _blend_kernel(stack, index, weight, region_weights, skip, out):  # pragma: no cover
+    k_max, h, w = index.shape
+    n = stack.shape[0]
+    for y in numba.prange(h):
+        for x in range(w):
+            acc = 0.0
+            for j in range(k_max):
+                wgt = weight[j, y, x]
+                if wgt == 0.0:
+                    break
+                r = index[j, y, x]
+                if skip[r]:
+                    continue
+                for i in range(n):
+                    c = region_weights[r, i]
+                    if c != 0.0:
+                        acc += wgt * c * stack[i, y, x]
+            out[y, x] = acc
+
+
+_blend_kernel_serial = numba.njit(cache=True)(_blend_kernel.py_func)
+"""The same blend on one thread (for the small low band and colour)."""
+
+
+@numba.njit(parallel=True, cache=True)
+def _blend_rows_kernel(
     stacks,
-    groups,
     dense,
     row_lo,
     row_hi,
@@ -32,27 +89,22 @@ def _regions_kernel(
     col_hi,
     tile_ptr,
     tile_regions,
-    kind,
+    blend,
     coef_ptr,
     coef_proto,
     coef_value,
-    first,
-    second,
-    fade,
     out,
 ):  # pragma: no cover - compiled
-    """``out[b] = Σ_r mask_r · X_r[b]`` of one resolution, by tile rows (parallel over them).
+    """``out[b] = Σ_r mask_r · Σ_i w_ri band_i[b]`` over the regions that ``blend``, by tile rows.
 
-    Every tile lists the regions whose mask reaches into it (``tile_ptr``,
-    ``tile_regions``).  A region adds nothing (``kind`` 0); its selected
-    prototype's band for the tile, cross-faded with the second where ``fade >
-    0`` (1); or its weights' blend of the prototypes (2: the weights' nonzero
-    entries ``coef_*``, CSR by region).  The blend is done in two steps: the
-    per-pixel weight of every prototype, ``W_i = Σ_r w_ri mask_r`` over the
-    blending regions, is summed tile by tile once for all bands; then every
+    Two steps per tile row (parallel over them): the per-pixel weight of every
+    prototype, ``W_i = Σ_r w_ri mask_r``, summed tile by tile from the regions
+    whose mask reaches the tile (``tile_ptr``, ``tile_regions``; the weights'
+    nonzero entries ``coef_*``, CSR by region), once for all bands; then every
     band adds ``W_i · band_i`` along whole pixel rows, which read each
-    prototype's band contiguously (a prototype that changes every few pixels
-    costs a cache miss each time: measured 16x slower than a contiguous pass).
+    prototype's band contiguously.  The per-pixel loop over the prototypes
+    (:func:`_blend_kernel`) jumps a whole band between reads: 4x slower on a
+    full-resolution stack of 22 prototypes (measured); on small bands it wins.
     """
     n_bands, n = stacks.shape[0], stacks.shape[1]
     g_y, g_x = row_lo.shape[0], col_lo.shape[0]
@@ -65,45 +117,22 @@ def _regions_kernel(
             for y in range(y0, y1):
                 for x in range(width):
                     out[b, y, x] = 0.0
-        blends = False
-        for e in range(tile_ptr[ty * g_x], tile_ptr[(ty + 1) * g_x]):
-            if kind[tile_regions[e]] == 2:
-                blends = True
-                break
-        coef = np.zeros((n if blends else 0, y1 - y0, width), np.float32)
+        coef = np.zeros((n, y1 - y0, width), np.float32)
         used = np.zeros(n, np.bool_)
         for tx in range(g_x):
             x0, x1 = col_lo[tx], col_hi[tx]
-            if x1 == x0:
-                continue
             t = ty * g_x + tx
             for e in range(tile_ptr[t], tile_ptr[t + 1]):
                 r = tile_regions[e]
-                k = kind[r]
-                if k == 2:
-                    for c in range(coef_ptr[r], coef_ptr[r + 1]):
-                        i = coef_proto[c]
-                        v = coef_value[c]
-                        used[i] = True
-                        for y in range(y0, y1):
-                            for x in range(x0, x1):
-                                coef[i, y - y0, x] += v * dense[r, y, x]
-                elif k == 1:
-                    for b in range(n_bands):
-                        q = groups[b]
-                        p = first[q, r, ty, tx]
-                        a = fade[q, r, ty, tx]
-                        p2 = second[q, r, ty, tx]
-                        if a > 0.0:
-                            for y in range(y0, y1):
-                                for x in range(x0, x1):
-                                    out[b, y, x] += dense[r, y, x] * (
-                                        (1.0 - a) * stacks[b, p, y, x] + a * stacks[b, p2, y, x]
-                                    )
-                        else:
-                            for y in range(y0, y1):
-                                for x in range(x0, x1):
-                                    out[b, y, x] += dense[r, y, x] * stacks[b, p, y, x]
+                if not blend[r]:
+                    continue
+                for c in range(coef_ptr[r], coef_ptr[r + 1]):
+                    i = coef_proto[c]
+                    v = coef_value[c]
+                    used[i] = True
+                    for y in range(y0, y1):
+                        for x in range(x0, x1):
+                            coef[i, y - y0, x] += v * dense[r, y, x]
         for i in range(n):
             if not used[i]:
                 continue
@@ -111,10 +140,6 @@ def _regions_kernel(
                 for y in range(y0, y1):
                     for x in range(width):
                         out[b, y, x] += coef[i, y - y0, x] * stacks[b, i, y, x]
-
-
-_regions_kernel_serial = numba.njit(cache=True)(_regions_kernel.py_func)
-"""The same on one thread (for the small bands: the low band, the half-resolution colour)."""
 
 
 @numba.njit(cache=True)

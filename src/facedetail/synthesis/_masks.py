@@ -5,7 +5,8 @@ The region map is one-hot on the tile grid, smoothed by a tent filter
 bilinearly to every band's pixels (:func:`_band_grid`): a partition of unity
 at every resolution.  :class:`_BandGrid` also keeps every tile's pixel window
 at the band's resolution and the short list of regions whose mask reaches into
-it, for the compiled tile-by-tile pass.
+it (for the compiled blend by tile rows), and per pixel the short list of
+regions that cover it (for the compiled gather).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ __all__: list[str] = []
 _TENT_EPS = 1e-9  # guards the division when the radius is near 0 (then only the centre tap)
 MASK_FLOOR = 1e-7
 """Mask values below this are the bilinear interpolation's round-off: dropped (and the
-rest renormalized), they keep every tile's list of covering regions short."""
+rest renormalized), they keep the lists of covering regions short."""
 
 
 def _tent(radius: float) -> np.ndarray:
@@ -66,6 +67,8 @@ class _BandGrid:
     """Region masks and tile lookup at one band resolution."""
 
     dense: np.ndarray  # (R, h, w) float32 region masks
+    index: np.ndarray  # (K, h, w) int32 regions covering each pixel
+    weight: np.ndarray  # (K, h, w) float32 their masks (0 past the last)
     tile_row: np.ndarray  # (h,) int32 the tile row of every pixel row
     tile_col: np.ndarray  # (w,) int32
     row_lo: np.ndarray  # (grid,) int64 every tile row's first pixel row (row_hi: past its last)
@@ -97,6 +100,9 @@ def _band_grid(
     dense[dense < MASK_FLOOR] = 0.0
     dense /= dense.sum(axis=0, keepdims=True)
     dense = dense.astype(np.float32)
+    k = int((dense > 0).sum(axis=0).max())
+    order = np.argsort(-dense, axis=0, kind="stable")[:k]
+    weight = np.take_along_axis(dense, order, axis=0)
     pos_y = (np.arange(shape[0]) + 0.5) * sy - 0.5
     pos_x = (np.arange(shape[1]) + 0.5) * sx - 0.5
     tile_row = np.clip(np.searchsorted(rows, pos_y + 0.5, side="right") - 1, 0, grid - 1)
@@ -117,6 +123,8 @@ def _band_grid(
     np.cumsum(np.bincount(tile, minlength=grid * grid), out=tile_ptr[1:])
     return _BandGrid(
         dense,
+        order.astype(np.int32),
+        weight.astype(np.float32),
         tile_row.astype(np.int32),
         tile_col.astype(np.int32),
         row_lo,

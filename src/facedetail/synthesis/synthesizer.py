@@ -486,40 +486,17 @@ def _region_points(model: ActorModel, min_points: int) -> list[np.ndarray]:
     return sets
 
 
-_NO_CHOICE = (np.zeros((1, 1, 1, 1), np.int32), np.zeros((1, 1, 1, 1), np.float32))
-
-
-def _regions(
-    stacks: np.ndarray,
-    groups: np.ndarray,
-    grid: _BandGrid,
-    kind: np.ndarray,
-    weights: np.ndarray,
-    selection: Selection | None,
-    parallel: bool = False,
+def _blend_rows(
+    stacks: np.ndarray, grid: _BandGrid, blend: np.ndarray, weights: np.ndarray
 ) -> np.ndarray:
-    """``Σ_r mask_r · X_r`` of every band of ``stacks`` (B, n, h, w) at one resolution.
-
-    ``kind[r]``: 0 the region adds nothing, 1 its selected prototype per tile
-    (``selection``), 2 its ``weights``' blend.  ``parallel`` for the
-    full-resolution bands only: a parallel launch waits for every worker, which
-    costs more than a small band's whole pass on a busy machine.
-    """
+    """``Σ_r mask_r · Σ_i w_ri band_i`` of every band of ``stacks`` (B, n, h, w), over the
+    regions that ``blend`` (:func:`_kernels._blend_rows_kernel`)."""
     nonzero = weights != 0
     coef_ptr = np.zeros(len(weights) + 1, np.int64)
     np.cumsum(nonzero.sum(axis=1), out=coef_ptr[1:])
-    coef_proto = np.nonzero(nonzero)[1].astype(np.int64)
-    coef_value = weights[nonzero].astype(np.float32)
-    if selection is None:
-        first, fade = _NO_CHOICE
-        second = first
-    else:
-        first, second, fade = selection.first, selection.second, selection.fade
     out = np.empty((stacks.shape[0], *stacks.shape[2:]), np.float32)
-    kernel = _kernels._regions_kernel if parallel else _kernels._regions_kernel_serial
-    kernel(
+    _kernels._blend_rows_kernel(
         stacks,
-        np.asarray(groups, np.int64),
         grid.dense,
         grid.row_lo,
         grid.row_hi,
@@ -527,13 +504,10 @@ def _regions(
         grid.col_hi,
         grid.tile_ptr,
         grid.tile_regions,
-        kind,
+        blend,
         coef_ptr,
-        coef_proto,
-        coef_value,
-        first,
-        second,
-        fade,
+        np.nonzero(nonzero)[1].astype(np.int64),
+        weights[nonzero].astype(np.float32),
         out,
     )
     return out
@@ -858,14 +832,31 @@ class Synthesizer:
         (``blend``, ``matched``); regions in ``skip`` add nothing.
         """
         blend = np.array([m in ("blend", "matched") for m in selection.modes])
-        kind = np.where(skip, 0, np.where(blend, 2, 1)).astype(np.int8)
-        full = stacks.shape[2:] == self._model.canvas_shape
-        return _regions(stacks, groups, grid, kind, selection.weights, selection, parallel=full)
+        out = np.empty((stacks.shape[0], *stacks.shape[2:]), np.float32)
+        _kernels._gather_bands_kernel(
+            stacks,
+            groups,
+            grid.index,
+            grid.weight,
+            grid.tile_row,
+            grid.tile_col,
+            selection.first,
+            selection.second,
+            selection.fade,
+            skip | blend,
+            out,
+        )
+        if blend.any():
+            out += _blend_rows(stacks, grid, blend, selection.weights.astype(np.float64))
+        return out
 
     def _blend(self, stack: np.ndarray, grid: _BandGrid, weights: np.ndarray) -> np.ndarray:
-        """Every region's blend of ``stack`` (n, h, w) under its mask (eq 9)."""
-        kind = np.full(self.n_regions, 2, np.int8)
-        return _regions(stack[None], np.zeros(1, np.int64), grid, kind, weights, None)[0]
+        """Every region's blend of ``stack`` (n, h, w) under its mask (eq 9): small bands, one
+        thread, pixel by pixel (:func:`_blend_rows` is for the full-resolution stacks)."""
+        out = np.empty(stack.shape[1:], np.float32)
+        skip = np.zeros(self.n_regions, np.bool_)
+        _kernels._blend_kernel_serial(stack, grid.index, grid.weight, weights, skip, out)
+        return out
 
     def canvas(
         self,
@@ -972,8 +963,7 @@ class Synthesizer:
         h, w = self._model.canvas_shape
         chroma = self._arrays.chroma
         grid = self._masks.grids[chroma.shape[2:]]
-        kind = np.full(self.n_regions, 2, np.int8)  # both channels in one pass: one weight map
-        halves = _regions(chroma, np.zeros(2, np.int64), grid, kind, weights, None)
+        halves = [self._blend(chroma[c], grid, weights) for c in range(2)]
         return [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
 
     def _chosen_colour(self, selection: Selection) -> list[np.ndarray]:
