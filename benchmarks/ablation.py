@@ -105,19 +105,13 @@ def flicker_span(ev, source, track, modes, animation, span: int | None) -> tuple
     ``span`` consecutive frames with a face from the clip's middle, the real
     clip's high-band change taken over the same frames.
     """
+    from facedetail.evaluation import _flicker
+
     found = [i for i in range(len(source)) if track.found[i]]
     if span is not None and span < len(found):
         start = (len(found) - span) // 2
         found = found[start : start + span]
-    clip = source.read(found)
-    points = track.points[found]
-    real_change = ev.high_band_change(
-        ev.pose_normalized(f, p) for f, p in zip(clip, points, strict=True)
-    )
-    out = {}
-    for mode in modes:
-        frames = ev.animation(mode, clip, points, animation.lam, animation.hold, animation.fade)
-        out[mode] = ev.flicker(frames, real_change)
+    out = _flicker(ev, source, track, modes, animation, lambda it, _desc: it, frames=found)
     return out, [found[0], found[-1]]
 
 

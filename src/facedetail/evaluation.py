@@ -513,8 +513,18 @@ def auto_sweep(ev: Evaluator, points, truths, measured: dict[str, list[float]]) 
     return sweep
 
 
-def _flicker(ev: Evaluator, source, track, modes, animation, progress: Progress) -> dict:
-    all_idx = [i for i in range(len(source)) if track.found[i]]
+def _flicker(
+    ev: Evaluator,
+    source,
+    track,
+    modes,
+    animation,
+    progress: Progress,
+    frames: Sequence[int] | None = None,
+) -> dict:
+    """Every mode's flicker: its animation by the clip's own track against the real clip's
+    high-band change, over ``frames`` (default: every frame with a face)."""
+    all_idx = [i for i in range(len(source)) if track.found[i]] if frames is None else frames
     clip = source.read(all_idx)
     clip_points = track.points[all_idx]
     real_change = ev.high_band_change(
