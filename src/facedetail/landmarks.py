@@ -26,6 +26,7 @@ and the face mask is the points' convex hull, dilated by 8 %.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,26 +137,24 @@ class _Layout:
     iris_ring: bool = False  # derived ring points beside the irises (after the forehead)
 
 
+_DLIB68 = _Layout(
+    n_points=68,
+    stable=_DLIB_STABLE,
+    groups=_DLIB_GROUPS,
+    chains=_DLIB_CHAINS,
+    forehead=_FOREHEAD,
+    outline=tuple(range(17)),
+    inner=("right_eye", "left_eye", "inner_lips"),
+    lip_gap=_DLIB_LIP_GAP,
+)
 _LAYOUTS: dict[str, _Layout] = {
-    "dlib68": _Layout(
-        n_points=68,
-        stable=_DLIB_STABLE,
-        groups=_DLIB_GROUPS,
-        chains=_DLIB_CHAINS,
-        forehead=_FOREHEAD,
-        outline=tuple(range(17)),
-        inner=("right_eye", "left_eye", "inner_lips"),
-        lip_gap=_DLIB_LIP_GAP,
-    ),
-    "dlib68_iris": _Layout(
+    "dlib68": _DLIB68,
+    # dlib68 and the two irises: its own groups and warp lines, the derived iris ring.
+    "dlib68_iris": dataclasses.replace(
+        _DLIB68,
         n_points=70,
-        stable=_DLIB_STABLE,
         groups=_IRIS_GROUPS,
         chains=_IRIS_CHAINS,
-        forehead=_FOREHEAD,
-        outline=tuple(range(17)),
-        inner=("right_eye", "left_eye", "inner_lips"),
-        lip_gap=_DLIB_LIP_GAP,
         by_count=False,  # 70 points are as often a marker set
         iris_ring=True,
     ),
