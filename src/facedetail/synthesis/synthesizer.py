@@ -118,9 +118,11 @@ class SynthesisSettings:
         the target points.  ``piecewise_affine`` (default) maps every triangle
         of a fixed mesh of the reference points affinely onto the target's: it
         reaches every control point exactly and costs one pass over the
-        pixels.  ``beier_neely`` is the thesis's field warp (the one the model
-        was aligned with); it is smoother between points but misses them
-        (see the README's measurements) and costs ~10x more.
+        pixels, and it is the mesh the prototypes are aligned by
+        (``BuildConfig.align``), so the round trip cancels.  ``beier_neely`` is
+        the thesis's field warp, for models built with ``align="beier_neely"``;
+        it is smoother between points but misses them (see the README's
+        measurements) and costs ~10x more.
     warp_step : int
         ``beier_neely`` only: its field is evaluated every ``warp_step`` pixels
         and interpolated (1 = exact; the default 3 keeps it within about 0.6 px
