@@ -411,6 +411,7 @@ def test_a_jobs_file_that_is_not_there_or_not_text(tmp_path):
         ("build,actor.mp4,n.fdm,,,--grid 2", r"column options: .*grid"),
         ("build,actor.mp4,n.fdm,,,--points nowhere.json", r"--points .*nowhere.json does not"),
         ("build,actor.mp4,n.fdm,,,--points actor_points.json --smooth 1", r"--smooth applies"),
+        ("build,actor.mp4,n.fdm,,,--points actor_points.json --gaze on", r"--gaze applies"),
         ('evaluate,actor.mp4,rep,,,"--modes blend,sharp"', r"column options: .*sharp"),
         ("build,actor.mp4,actor.mp4,,,", r"must end in .fdm"),
     ],

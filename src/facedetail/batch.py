@@ -290,6 +290,8 @@ def _settings(job: Job) -> dict:
     if kind in ("build", "evaluate"):
         if args.points and args.smooth is not None:
             raise InputError("--smooth applies to dlib's tracking, not to the points of --points")
+        if args.points and getattr(args, "gaze", None) is not None:
+            raise InputError("--gaze applies to dlib's tracking, not to the points of --points")
         config, choice = build_settings(args)
         settings = {"config": config, "choice": choice}
         if kind == "evaluate":
@@ -608,20 +610,15 @@ def _source_track(spec: _Spec):
     from .tracking import align_track, frames_named, track_source
 
     source = open_source(spec.input)
-    asked = getattr(spec.args, "gaze", None)
     if spec.args.points:
-        if asked is not None:
-            raise InputError("--gaze applies to dlib's tracking, not to the points of --points")
         track = align_track(read_track(spec.args.points), source, spec.args.points)
         note = f"{Path(spec.args.points).name} (as given)"
     else:
-        from .tracking import GAZE_DEFAULT, check_smooth
+        from .tracking import how_tracked, wants_gaze
 
-        gaze = GAZE_DEFAULT if asked is None else asked == "on"
+        gaze = wants_gaze(getattr(spec.args, "gaze", None))
         track = track_source(source, spec.args.smooth, gaze=gaze)
-        smooth = check_smooth(spec.args.smooth, source.kind)
-        note = f"dlib, stabilized along optical flow (--smooth {smooth:g})"
-        note += ", with the irises (--gaze on)" if gaze else ""
+        note = how_tracked(spec.args.smooth, source.kind, gaze)
     found = track.found
     if not found.any():
         raise InputError(f"{source.path}: no face found in any of its {len(found)} frames")

@@ -79,16 +79,15 @@ def _outputs(out, inputs: Sequence, suffixes: Sequence[str] | None, what: str) -
 
 def _gaze(args) -> bool:
     """Whether --gaze asks for the irises (its default when not given)."""
-    from .tracking import GAZE_DEFAULT
+    from .tracking import wants_gaze
 
-    gaze = getattr(args, "gaze", None)
-    return GAZE_DEFAULT if gaze is None else gaze == "on"
+    return wants_gaze(getattr(args, "gaze", None))
 
 
 def _source_track(args, source):
     """Points of every frame of ``source``: from --points, or tracked."""
     from .io import read_track
-    from .tracking import align_track, check_smooth, track_source
+    from .tracking import align_track, how_tracked, track_source
 
     if getattr(args, "points", None):
         if args.smooth is not None:
@@ -100,9 +99,7 @@ def _source_track(args, source):
     else:
         gaze = _gaze(args)
         track = track_source(source, args.smooth, progress=_progress(args.quiet), gaze=gaze)
-        smooth = check_smooth(args.smooth, source.kind)
-        note = f"dlib, stabilized along optical flow (--smooth {smooth:g})"
-        note += ", with the irises (--gaze on)" if gaze else ""
+        note = how_tracked(args.smooth, source.kind, gaze)
     return track, note
 
 

@@ -41,6 +41,7 @@ __all__ = [
     "align_track",
     "check_smooth",
     "gaze_tracker",
+    "how_tracked",
     "inside_frame",
     "interpolate_missing",
     "landmark_flow",
@@ -48,6 +49,7 @@ __all__ = [
     "track_around",
     "track_frames",
     "track_source",
+    "wants_gaze",
 ]
 
 #: Largest stabilization strength: at S the detections are averaged over about
@@ -199,6 +201,29 @@ def track_frames(
         if finish is not None:
             points = finish(points)
     return points, found
+
+
+def wants_gaze(asked: str | None) -> bool:
+    """Whether ``--gaze`` (``"on"``, ``"off"``, or None when not given) asks for the irises.
+
+    Example
+    -------
+    >>> wants_gaze("on"), wants_gaze(None) == GAZE_DEFAULT
+    (True, True)
+    """
+    return GAZE_DEFAULT if asked is None else asked == "on"
+
+
+def how_tracked(smooth: float | None, kind: str, gaze: bool) -> str:
+    """How :func:`track_source` tracks, in a report's words (the smoothing it resolves to).
+
+    Example
+    -------
+    >>> how_tracked(None, "video", False)
+    'dlib, stabilized along optical flow (--smooth 10)'
+    """
+    note = f"dlib, stabilized along optical flow (--smooth {check_smooth(smooth, kind):g})"
+    return note + (", with the irises (--gaze on)" if gaze else "")
 
 
 def gaze_tracker(tracker: Tracker | None = None, gaze: bool = False) -> Tracker:
