@@ -152,15 +152,17 @@ def test_a_range_renders_exactly_the_frames_of_the_full_animation(tmp_path, synt
 
 
 def test_a_pipelined_animation_is_the_serial_one_byte_for_byte(tmp_path, synth):
-    # What `facedetail animate` does: frames rendered in write_video's worker thread while
-    # the previous ones are encoded, against one after the other in this thread.
+    # What `facedetail animate` does: frames rendered two at a time in write_video's worker
+    # thread while the previous ones are encoded, against one after the other in this thread.
     sm = synthetic_model()
     drive = load_drive(_write_points(tmp_path / "drive.json", sm.points[:10]), sm.model)
     p = plan(synth, drive.points)
     serial, piped = tmp_path / "serial.mp4", tmp_path / "piped.mp4"
-    assert write_video(serial, render_drive(synth, p, drive), drive.fps, ahead=0) == 10
-    assert write_video(piped, render_drive(synth, p, drive), drive.fps) == 10
+    assert write_video(serial, render_drive(synth, p, drive, threads=1), drive.fps, ahead=0) == 10
+    assert write_video(piped, render_drive(synth, p, drive, threads=2), drive.fps) == 10
     assert serial.read_bytes() == piped.read_bytes()
+    with pytest.raises(ValueError, match="threads must be a positive integer or None"):
+        render_drive(synth, p, drive, threads=0)
     expected = [posed(render(synth, p, t), drive.pose[t]) for t in range(10)]
     decoded = list(open_source(piped).iter_frames())
     assert len(decoded) == 10

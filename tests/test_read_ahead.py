@@ -12,7 +12,15 @@ import pytest
 from _faults import part_files
 
 from facedetail.errors import InputError
-from facedetail.io import ReadAhead, Terminated, read_ahead, terminate_on_signals, write_video
+from facedetail.io import (
+    ReadAhead,
+    Terminated,
+    frame_threads,
+    map_ordered,
+    read_ahead,
+    terminate_on_signals,
+    write_video,
+)
 
 
 def _frames(n, size=(37, 50), seed=0):
@@ -147,3 +155,54 @@ def test_a_signal_while_frames_are_made_ahead_stops_the_producer_and_leaves_no_o
     assert stopped.is_set() and threading.active_count() == before
     assert len(after) < 20  # stopped within a few frames of the signal, not at the end
     assert not target.exists() and part_files(tmp_path) == []
+
+
+# ------------------------------------------------------------------ map_ordered
+
+
+def test_map_ordered_keeps_the_order_of_uneven_work():
+    def slow_first(i):
+        time.sleep(0.02 if i % 3 == 0 else 0.0)  # later items finish before earlier ones
+        return i * i, threading.current_thread().name
+
+    got = list(map_ordered(slow_first, range(12), threads=2))
+    assert [v for v, _ in got] == [i * i for i in range(12)]
+    assert {name.split("_")[0] for _, name in got} == {"frame"}
+    assert [v for v, _ in map_ordered(slow_first, range(4), threads=1)] == [0, 1, 4, 9]
+    with pytest.raises(ValueError, match="threads must be a positive integer"):
+        list(map_ordered(abs, [1], threads=0))
+
+
+def test_map_ordered_bounds_the_work_ahead_and_stops_when_closed():
+    started = []
+
+    def work(i):
+        started.append(i)
+        time.sleep(0.01)
+        return i
+
+    out = map_ordered(work, range(1000), threads=2, ahead=3)
+    assert next(out) == 0
+    assert len(started) <= 4  # three in flight when the first was taken, one more at most
+    out.close()  # cancels what had not started, waits for what had
+    count = len(started)
+    time.sleep(0.05)
+    assert len(started) == count <= 5
+    assert not [t for t in threading.enumerate() if t.name.startswith("frame")]
+
+
+def test_map_ordered_raises_a_failure_where_its_result_was_due():
+    def fail_at_3(i):
+        if i == 3:
+            raise RuntimeError("item 3 failed")
+        return i
+
+    out = map_ordered(fail_at_3, range(10), threads=2)
+    assert [next(out) for _ in range(3)] == [0, 1, 2]
+    with pytest.raises(RuntimeError, match="item 3 failed"):
+        next(out)
+    assert not [t for t in threading.enumerate() if t.name.startswith("frame")]
+
+
+def test_frame_threads_is_one_or_two():
+    assert frame_threads() in (1, 2)

@@ -605,6 +605,7 @@ def render_drive(
     side_by_side: bool = False,
     progress: Progress | None = None,
     fill: Fill = "blur",
+    threads: int | None = None,
 ) -> Iterator[np.ndarray]:
     """The output frames of a drive: :attr:`Drive.span` rendered, posed, beside the driver.
 
@@ -624,6 +625,10 @@ def render_drive(
         Wraps the frame loop.
     fill : {"blur", "reflect"}
         How :func:`facedetail.composite.posed` fills the border a head motion uncovers.
+    threads : int, optional
+        Frames rendered at once (:func:`facedetail.io.map_ordered`); by default
+        :func:`facedetail.io.frame_threads` once the first frame is made.  The
+        frames are the same whatever the count, and come in order.
 
     Yields
     ------
@@ -646,20 +651,36 @@ def render_drive(
         raise InputError(f"--side-by-side needs a driving video; {drive.path} has no frames")
     if fill not in FILLS:
         raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
-    return _render_span(synth, plan, drive, side_by_side, progress, fill)
+    if threads is not None and (
+        isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
+    ):
+        raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
+    return _render_span(synth, plan, drive, side_by_side, progress, fill, threads)
 
 
 def _render_span(
-    synth, plan, drive: Drive, side_by_side: bool, progress, fill: Fill
+    synth, plan, drive: Drive, side_by_side: bool, progress, fill: Fill, threads: int | None
 ) -> Iterator[np.ndarray]:
     from .animation import render
     from .composite import posed
     from .composite import side_by_side as beside
+    from .io import frame_threads, map_ordered
 
-    loop = drive.span if progress is None else progress(drive.span, "frames")
+    def one(t: int) -> np.ndarray:
+        return posed(render(synth, plan, t), drive.pose[t], fill)
+
+    def frames() -> Iterator[np.ndarray]:
+        span = drive.span
+        if len(span) == 0:
+            return
+        yield one(span[0])  # in this thread: numba chooses its threading layer here
+        yield from map_ordered(one, span[1:], threads or frame_threads())
+
+    loop = frames()
+    if progress is not None:
+        loop = progress(loop, "frames", total=len(drive.span))
     left = driver_frames(drive) if side_by_side else None
-    for t in loop:
-        frame = posed(render(synth, plan, t), drive.pose[t], fill)
+    for frame in loop:
         if left is not None:
             frame = beside(next(left), frame)
         yield frame

@@ -59,6 +59,7 @@ failure or a signal never leaves a partial output:
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import csv
 import errno
@@ -72,7 +73,7 @@ import shutil
 import signal
 import threading
 import warnings
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -99,6 +100,8 @@ __all__ = [
     "audio_source",
     "check_output",
     "check_points_suffix",
+    "frame_threads",
+    "map_ordered",
     "match_frame_size",
     "open_source",
     "read_ahead",
@@ -609,6 +612,7 @@ def check_output(
 # --------------------------------------------------------------------------- frames
 
 T = TypeVar("T")
+U = TypeVar("U")
 
 #: Items :func:`read_ahead` keeps ready for its consumer by default: enough to smooth out one
 #: slow item, few enough that frames do not pile up in memory (a 480² frame is 0.7 MB).
@@ -775,6 +779,72 @@ def read_ahead(items: Iterable[T], depth: int = AHEAD) -> ReadAhead[T] | _InThre
     if depth == 0:
         return _InThread(items)
     return ReadAhead(items, depth)
+
+
+def frame_threads() -> int:
+    """Threads that may synthesize frames side by side in this process (1 or 2).
+
+    Two frames rendered at once keep both of a 2-core machine's cores busy
+    where one frame's serial parts (Fourier transforms, small compiled loops)
+    leave one idle: measured 27 → 18 ms a frame on man-mouth, identical
+    frames.  The synthesis kernels launch numba parallel loops, which two
+    threads may only do at once under a thread-safe numba layer (OpenMP or
+    TBB, not numba's own ``workqueue``, which aborts the process), so the
+    answer is 1 unless such a layer is running.  Call it after a first frame
+    has been synthesized (numba picks its layer at the first parallel loop).
+
+    Example
+    -------
+    >>> frame_threads() in (1, 2)
+    True
+    """
+    import numba
+
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel loop has run yet: nothing known, stay serial
+        return 1
+    if layer not in ("omp", "tbb"):
+        return 1
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def map_ordered(
+    function: Callable[[T], U], items: Iterable[T], threads: int, ahead: int | None = None
+) -> Iterator[U]:
+    """``map(function, items)`` computed by ``threads`` threads, results in their order.
+
+    At most ``ahead`` (default ``2 * threads``) items are in work or waiting to
+    be taken, so memory stays bounded however far the consumer lags.  An
+    exception of ``function`` is raised where its result would have been
+    yielded.  Closing the generator (the consumer stops, fails or is
+    interrupted) cancels what has not started and waits for what has, so no
+    thread is left running.  ``threads`` 1 is plain ``map`` in this thread.
+
+    Example
+    -------
+    >>> list(map_ordered(lambda x: x * x, range(5), threads=2))
+    [0, 1, 4, 9, 16]
+    """
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
+    if threads == 1:
+        yield from map(function, items)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    depth = 2 * threads if ahead is None else ahead
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="frame")
+    pending: collections.deque = collections.deque()
+    try:
+        for item in items:
+            pending.append(pool.submit(function, item))
+            if len(pending) >= depth:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 @dataclass
