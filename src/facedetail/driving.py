@@ -626,9 +626,10 @@ def render_drive(
     fill : {"blur", "reflect"}
         How :func:`facedetail.composite.posed` fills the border a head motion uncovers.
     threads : int, optional
-        Frames rendered at once (:func:`facedetail.io.map_ordered`); by default
-        :func:`facedetail.io.frame_threads` once the first frame is made.  The
-        frames are the same whatever the count, and come in order.
+        Frames rendered at once (:func:`facedetail.io.map_ordered`; by default 2
+        on a machine with 2 cores or more), or 1 where numba's threading layer
+        cannot run two at once (:func:`facedetail.io.frame_threads`).  The frames
+        are the same whatever the count, and come in order.
 
     Yields
     ------
@@ -674,7 +675,7 @@ def _render_span(
         if len(span) == 0:
             return
         yield one(span[0])  # in this thread: numba chooses its threading layer here
-        yield from map_ordered(one, span[1:], threads or frame_threads())
+        yield from map_ordered(one, span[1:], frame_threads(threads))
 
     loop = frames()
     if progress is not None:

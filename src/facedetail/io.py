@@ -781,8 +781,11 @@ def read_ahead(items: Iterable[T], depth: int = AHEAD) -> ReadAhead[T] | _InThre
     return ReadAhead(items, depth)
 
 
-def frame_threads() -> int:
-    """Threads that may synthesize frames side by side in this process (1 or 2).
+def frame_threads(wanted: int | None = None) -> int:
+    """Threads that may synthesize frames side by side in this process.
+
+    ``wanted`` (default: 2, or 1 on a 1-core machine) if numba's threading
+    layer allows it, else 1.
 
     Two frames rendered at once keep both of a 2-core machine's cores busy
     where one frame's serial parts (Fourier transforms, small compiled loops)
@@ -795,7 +798,7 @@ def frame_threads() -> int:
 
     Example
     -------
-    >>> frame_threads() in (1, 2)
+    >>> frame_threads(2) in (1, 2)
     True
     """
     import numba
@@ -806,7 +809,7 @@ def frame_threads() -> int:
         return 1
     if layer not in ("omp", "tbb"):
         return 1
-    return max(1, min(2, os.cpu_count() or 1))
+    return wanted or max(1, min(2, os.cpu_count() or 1))
 
 
 def map_ordered(
