@@ -1,5 +1,6 @@
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -778,3 +779,24 @@ def test_an_existing_output_may_be_replaced(tmp_path):
         out = tmp_path / f"existing-{kind}"
         make(out)
         assert check_output(out, [], None, "output", kind) == out
+
+
+def test_write_video_preset_trades_encoder_time_not_frames(tmp_path):
+    from facedetail.io import PRESETS, write_video
+
+    rng = np.random.default_rng(3)
+    base = cv2.GaussianBlur(rng.integers(0, 256, (64, 80, 3), dtype=np.uint8), (0, 0), 2)
+    frames = [np.roll(base, k, axis=1) for k in range(6)]
+    fast, slow = tmp_path / "fast.mp4", tmp_path / "slow.mp4"
+    assert write_video(fast, frames, 25.0) == 6  # veryfast, the default
+    assert write_video(slow, frames, 25.0, preset="medium") == 6
+    assert fast.read_bytes() != slow.read_bytes()  # the preset reached the encoder
+    for path in (fast, slow):
+        decoded = list(open_source(path).iter_frames())
+        assert len(decoded) == 6
+        for want, got in zip(frames, decoded, strict=True):
+            assert np.abs(want.astype(int) - got).mean() < 3
+    assert PRESETS[0] == "ultrafast" and "veryfast" in PRESETS
+    with pytest.raises(ValueError, match="preset must be one of ultrafast, superfast"):
+        write_video(tmp_path / "x.mp4", frames, 25.0, preset="quick")
+    assert not (tmp_path / "x.mp4").exists()

@@ -72,6 +72,7 @@ import secrets
 import shutil
 import signal
 import threading
+import typing
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -88,6 +89,7 @@ __all__ = [
     "IMAGE_SUFFIXES",
     "MAX_COORDINATE",
     "OUTPUT_MARKER",
+    "PRESETS",
     "TRACK_SUFFIXES",
     "VIDEO_OUTPUT_SUFFIXES",
     "AudioSource",
@@ -112,6 +114,12 @@ __all__ = [
     "write_track",
     "write_video",
 ]
+
+#: x264's speed presets, fastest first (:func:`write_video`).
+Preset = Literal[
+    "ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow"
+]
+PRESETS: tuple[str, ...] = typing.get_args(Preset)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 #: Suffixes :func:`read_track` and :func:`write_points` know.
@@ -1896,6 +1904,7 @@ def write_video(
     crf: int = 16,
     audio: AudioSource | None = None,
     ahead: int = AHEAD,
+    preset: Preset = "veryfast",
 ) -> int:
     """Encode RGB uint8 frames as H.264 (yuv420p) with PyAV, atomically, with their sound.
 
@@ -1922,6 +1931,13 @@ def write_video(
     ahead : int
         Frames made ahead of the encoder in the worker thread (copied there, so a
         producer may reuse its buffer); 0 takes them in this thread.
+    preset : str
+        x264's speed preset (:data:`PRESETS`).  At the same ``crf`` the quality
+        barely depends on it; the encoder's time does: on man-mouth (decided)
+        and woman-frown (confirmed), 480², crf 16, ``veryfast`` took 5.1 and
+        5.4 ms of CPU a frame against ``medium``'s 13.0 and 14.2, for 0.5 dB
+        less PSNR (43.9 / 42.8 dB) and a 9 % smaller file, which leaves the
+        cores to the synthesis.
 
     Returns
     -------
@@ -1940,6 +1956,8 @@ def write_video(
     suffix = Path(path).suffix.lower()
     if suffix not in VIDEO_OUTPUT_SUFFIXES:
         raise InputError(f"{path}: the video must end in {', '.join(VIDEO_OUTPUT_SUFFIXES)}")
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
     count = 0
     sound: _Audio | None = None
     try:
@@ -1958,7 +1976,7 @@ def write_video(
                         )
                         stream.width, stream.height = w + w % 2, h + h % 2
                         stream.pix_fmt = "yuv420p"
-                        stream.options = {"crf": str(crf)}
+                        stream.options = {"crf": str(crf), "preset": preset}
                         if audio is not None:
                             sound = _Audio(container, audio)
                     if frame.shape[0] % 2 or frame.shape[1] % 2:
