@@ -365,6 +365,15 @@ def test_groups_fall_back_to_all_points_for_a_marker_scheme(model):
 
     assert point_groups(Markers()) == {"all": list(range(12))}
     assert point_groups(model)["jaw"] == list(range(17))
+    assert "irises" not in point_groups(model)
+
+    class Gaze:
+        scheme = scheme_for(70, name="dlib68_iris")
+
+    groups = point_groups(Gaze())
+    assert groups["irises"] == [68, 69]  # shift-drag one iris: both eyes look that way
+    # The first group holding an iris centre is the irises' (the page's shift-drag group).
+    assert next(name for name, idx in groups.items() if 68 in idx) == "irises"
 
 
 def test_keyframes_are_interpolated_linearly_and_the_last_is_held():

@@ -81,12 +81,15 @@ __all__ = ["DRAG_GROUPS", "NeutralPoseSynthesizer", "StudioLimits", "create_app"
 STATIC = Path(__file__).with_name("static")
 
 #: The scheme's groups the page offers to drag together: the coarse ones first (shift-drag
-#: moves a point's first group), then the brows' and eyes' halves (one brow, one eye).
+#: moves a point's first group), then the brows' and eyes' halves (one brow, one eye).  A
+#: gaze model's two iris centres are a group of their own (shift-drag one: both eyes look
+#: that way), drawn as rings.
 DRAG_GROUPS = (
     "jaw",
     "brows",
     "nose",
     "eyes",
+    "irises",
     "mouth",
     "right_brow",
     "left_brow",

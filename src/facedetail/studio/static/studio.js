@@ -294,9 +294,12 @@ let circles = [];
 function buildPoints() {
   const svg = $("points");
   svg.innerHTML = "";
+  const irises = S.info.groups.irises || [];
   circles = S.base.map((_, i) => {
     const c = document.createElementNS("http://www.w3.org/2000/svg", "circle");
-    c.setAttribute("r", 3.2);
+    const iris = irises.includes(i);
+    c.setAttribute("r", iris ? 4.6 : 3.2);
+    c.classList.toggle("iris", iris);
     c.dataset.index = i;
     svg.appendChild(c);
     return c;
