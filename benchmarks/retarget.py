@@ -36,6 +36,10 @@ Driver frames and output frames are re-tracked with MediaPipe's face mesh
 - ``identity``: dlib face-descriptor distance (``face-recognition-models``)
   of output frames to the actor's neutral frame and to the driver's first
   frame (same person below 0.6; the goal is at most 0.4 to the actor);
+  ``identity_actor_own_frames``: the same distance for the actor's own filmed
+  frames (an even sample of the clip ``--clips/MODEL-NAME.mp4``, when it
+  exists) to the same neutral: how far the real person's expressions move the
+  descriptor, the yardstick for the outputs' maximum;
 - ``blinks``: frames where a driver's eye opening is below :data:`BLINK` of
   its median (a full blink), the output's opening of that eye there as a
   fraction of the actor's neutral opening, and how many of them are below
@@ -270,6 +274,26 @@ def render_rows(model, drive, idx: np.ndarray, rows: list[str]) -> tuple[dict, l
     return outputs, clamp, seconds
 
 
+def _own_identity(ident, clip: Path, d_actor, n: int = 36) -> dict | None:
+    """Descriptor distance of ``n`` evenly spread real frames of the actor to its neutral."""
+    from facedetail.io import open_source
+
+    if d_actor is None:
+        return None
+    source = open_source(clip)
+    idx = list(range(0, len(source), max(1, len(source) // n)))
+    found = [ident.descriptor(f) for f in source.read(idx)]
+    d = np.array([ident.distance(x, d_actor) for x in found if x is not None])
+    if not len(d):
+        return None
+    return {
+        "frames": len(d),
+        "mean": round(float(d.mean()), 3),
+        "p90": round(float(np.percentile(d, 90)), 3),
+        "max": round(float(d.max()), 3),
+    }
+
+
 def measure_pair(
     model_path: str,
     drive_path: str,
@@ -278,6 +302,7 @@ def measure_pair(
     cache: Path,
     save: Path | None,
     transfer: str = "features",
+    clips: Path = Path("/nonexistent"),
 ) -> dict:
     from facedetail.driving import load_drive
     from facedetail.io import open_source, read_track
@@ -313,6 +338,8 @@ def measure_pair(
     d_actor = ident.descriptor(model.neutral_frame)
     d_driver = ident.descriptor(driver[0])
     sample = list(range(0, m, max(1, m // 30)))
+    own_clip = clips / f"{Path(model_path).stem}.mp4"
+    own = _own_identity(ident, own_clip, d_actor) if own_clip.is_file() else None
 
     d_drv = _features(track.points[idx], dlib_features)
     d_tgt = _features(drive.points[idx], dlib_features)
@@ -334,6 +361,7 @@ def measure_pair(
             "driver": {f: round(v, 4) for f, v in d_drv_neutral.items()},
             "actor": {f: round(v, 4) for f, v in d_actor_neutral.items()},
         },
+        "identity_actor_own_frames": own,
         "identity_actor_vs_driver": (
             round(ident.distance(d_actor, d_driver), 3)
             if d_actor is not None and d_driver is not None
@@ -450,6 +478,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=Path("/tmp/retarget-cache"))
     ap.add_argument("--save", type=Path, default=None)
     ap.add_argument("--transfer", default="features", choices=("features", "similarity"))
+    ap.add_argument(
+        "--clips",
+        type=Path,
+        default=Path(__file__).resolve().parents[2] / "shared" / "data" / "clips",
+        help="where the actors' own clips are (MODEL-NAME.mp4), for identity_actor_own_frames",
+    )
     args = ap.parse_args(argv)
     reason = independent.skip_reason()
     if reason:
@@ -467,6 +501,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.cache,
                 args.save,
                 args.transfer,
+                args.clips,
             )
         )
         print(json.dumps(out["pairs"][-1]), file=sys.stderr, flush=True)
