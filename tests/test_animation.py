@@ -74,6 +74,8 @@ def test_smoothing_lowers_frame_to_frame_change():
 def test_a_second_solver_takes_over_when_piqp_stops_short(monkeypatch):
     import qpsolvers
 
+    from facedetail.synthesis import _simplex
+
     real = qpsolvers.solve_qp
     tried = []
 
@@ -84,6 +86,7 @@ def test_a_second_solver_takes_over_when_piqp_stops_short(monkeypatch):
         )
 
     monkeypatch.setattr(qpsolvers, "solve_qp", flaky)
+    monkeypatch.setattr(_simplex, "temporal_qp", lambda *args: -1)  # the compiled one fails
     a, b = _problem(4)
     w = solve_temporal(a, b, 0.0)
     assert tried[:2] == ["piqp", "clarabel"]
@@ -120,6 +123,44 @@ def test_held_choices_last_at_least_hold_frames():
     explicit = hold_choices(raw, AnimationSettings.hold, AnimationSettings.fade)
     for a, b in zip(defaults, explicit, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def _hold_reference(raw, hold, fade):
+    """hold_choices as a numpy loop over frames (the definition the compiled one keeps)."""
+    fade = min(fade, hold)
+    current, previous = raw[0].copy(), raw[0].copy()
+    since = np.full(raw.shape[1:], hold, dtype=np.int64)
+    first, second = np.empty_like(raw), np.empty_like(raw)
+    alpha = np.zeros(raw.shape, dtype=np.float32)
+    for t in range(len(raw)):
+        change = (raw[t] != current) & (since >= hold)
+        previous = np.where(change, current, previous)
+        current = np.where(change, raw[t], current)
+        since = np.where(change, 0, since + 1)
+        fading = since < fade
+        first[t] = np.where(fading, previous, current)
+        second[t] = current
+        alpha[t] = np.where(fading, (since + 1) / (fade + 1), 0.0)
+    return first, second, alpha
+
+
+@pytest.mark.parametrize(
+    ("shape", "hold", "fade", "dtype"),
+    [((200, 7), 4, 4, np.int64), ((50,), 1, 0, np.int32), ((30, 3, 2), 3, 5, np.int64),
+     ((1, 4), 2, 2, np.int64), ((100, 5), 7, 2, np.uint8), ((40, 1, 3, 4, 4), 4, 4, np.uint8)],
+)  # fmt: skip
+def test_held_choices_equal_the_numpy_definition(shape, hold, fade, dtype):
+    rng = np.random.default_rng(hold * 10 + fade)
+    raw = rng.integers(0, 4, size=shape).astype(dtype)
+    for r in (raw, np.asfortranarray(raw), raw[::-1]):  # any memory layout
+        got, want = hold_choices(r, hold, fade), _hold_reference(r, hold, fade)
+        for x, y in zip(got, want, strict=True):
+            assert x.dtype == y.dtype and x.shape == y.shape
+            np.testing.assert_array_equal(x, y)
+    empty = hold_choices(raw[:0], hold, fade)
+    assert all(e.shape == raw[:0].shape for e in empty)
+    with pytest.raises(ValueError, match="hold must be at least 1"):
+        hold_choices(raw, 0, fade)
 
 
 def test_retargeting_moves_the_actor_like_the_driver():

@@ -27,6 +27,7 @@ import warnings
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .alignment import apply_affine, fit_similarity
@@ -405,22 +406,37 @@ def hold_choices(
         raise ValueError("hold must be at least 1 and fade not negative")
     fade = min(fade, hold)
     raw = np.asarray(raw)
+    first = np.empty(raw.shape, dtype=raw.dtype)  # C order: the kernel writes through views
+    second = np.empty(raw.shape, dtype=raw.dtype)
+    alpha = np.zeros(raw.shape, dtype=np.float32)
+    if len(raw):
+        flat = np.ascontiguousarray(raw.reshape(len(raw), -1))
+        _hold_kernel(flat, hold, fade, first.reshape(flat.shape), second.reshape(flat.shape),
+                     alpha.reshape(flat.shape))  # fmt: skip
+    return first, second, alpha
+
+
+@numba.njit(cache=True, nogil=True)
+def _hold_kernel(raw, hold, fade, first, second, alpha):  # pragma: no cover - compiled
+    """:func:`hold_choices` on (T, U) units: frames in order, units along the rows."""
+    n_frames, n_units = raw.shape
     current = raw[0].copy()
     previous = raw[0].copy()
-    since = np.full(raw.shape[1:], hold, dtype=np.int64)  # frames since the last change
-    first = np.empty_like(raw)
-    second = np.empty_like(raw)
-    alpha = np.zeros(raw.shape, dtype=np.float32)
-    for t in range(len(raw)):
-        change = (raw[t] != current) & (since >= hold)
-        previous = np.where(change, current, previous)
-        current = np.where(change, raw[t], current)
-        since = np.where(change, 0, since + 1)
-        fading = since < fade
-        first[t] = np.where(fading, previous, current)
-        second[t] = current
-        alpha[t] = np.where(fading, (since + 1) / (fade + 1), 0.0)
-    return first, second, alpha
+    since = np.full(n_units, hold, dtype=np.int64)  # frames since the last change
+    for t in range(n_frames):
+        for u in range(n_units):
+            if raw[t, u] != current[u] and since[u] >= hold:
+                previous[u] = current[u]
+                current[u] = raw[t, u]
+                since[u] = 0
+            else:
+                since[u] += 1
+            if since[u] < fade:
+                first[t, u] = previous[u]
+                alpha[t, u] = np.float32((since[u] + 1) / (fade + 1))
+            else:
+                first[t, u] = current[u]
+            second[t, u] = current[u]
 
 
 def retarget(

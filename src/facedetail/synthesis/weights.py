@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -59,6 +60,8 @@ _TEMPORAL_SOLVERS: tuple[tuple[str, dict[str, float]], ...] = (
     ("clarabel", {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}),
     ("piqp", {"eps_abs": 1e-7, "eps_rel": 1e-7}),
 )
+_DAQP_PRIMAL_TOL = 1e-12  # daqp's default, 1e-6, stops up to 1e-5 short in rank-deficient regions
+_TEMPORAL_ITERATIONS = 100  # primal-dual active-set steps before the interior-point fallback
 _FRAME_SOLVERS: tuple[tuple[str, dict[str, float]], ...] = (("daqp", {}),)  # exact active set
 
 Progress = Callable[[Iterable, str], Iterable]
@@ -121,15 +124,9 @@ def simplex_least_squares(
     >>> simplex_least_squares(np.eye(3), np.array([0.2, 0.3, 0.5])).round(6)
     array([0.2, 0.3, 0.5])
     """
-    n = a.shape[1]
-    a, b = _centred(a, b)
-    if row_weights is not None:
-        root = np.sqrt(np.asarray(row_weights, dtype=np.float64))
-        a, b = a * root[:, None], b * root
-    p = a.T @ a
-    p += np.eye(n) * _ridge(p)
-    q = -a.T @ b
-    return _simplex_qp(p, q)
+    b = np.asarray(b, dtype=np.float64)
+    solver = _Eq12([_Eq12Set.of(np.asarray(a, dtype=np.float64), row_weights)])
+    return solver.solve(b[None])[0][0, 0]
 
 
 @functools.lru_cache(maxsize=8)
@@ -137,8 +134,7 @@ def _simplex_constraints(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     """daqp's form of the simplex for n weights, made once per n.
 
     daqp reads them through writable buffers but does not write (a test holds them
-    unchanged), so one set serves every solve: eq 12 is 20-odd small QPs a frame,
-    and building these was a fifth of their time.
+    unchanged), so one set serves every solve.
     """
     upper, lower = np.r_[np.full(n, 1e30), 1.0], np.r_[np.zeros(n), 1.0]
     sense = np.zeros(n + 1, dtype=np.intc)
@@ -147,21 +143,88 @@ def _simplex_constraints(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
 
 
 def _simplex_qp(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """``min ½ wᵀpw + qᵀw`` on the simplex: daqp directly (simple bounds, one equality).
+    """``min ½ wᵀpw + qᵀw`` on the simplex by daqp (simple bounds, one equality).
 
-    Every eq 12 path (:func:`simplex_least_squares`, :class:`FrameWeights`,
-    :func:`clip_weights` at λ = 0) comes here, so they agree to the last bit;
-    qpsolvers' general form is the fallback.
+    The reference of the compiled solver (:func:`._simplex.simplex_qp`, which
+    every eq 12 path uses) and its fallback where that one does not converge;
+    qpsolvers' general form is daqp's own fallback.
     """
     import daqp
 
     n = len(q)
     eq, upper, lower, sense = _simplex_constraints(n)
-    x, _, flag, _ = daqp.solve(p, q, eq, upper, lower, sense)
+    x, _, flag, _ = daqp.solve(p, q, eq, upper, lower, sense, primal_tol=_DAQP_PRIMAL_TOL)
     if flag <= 0:  # pragma: no cover - not seen
         g, h, eq, one = -np.eye(n), np.zeros(n), np.ones((1, n)), np.ones(1)
         x = _solve(p, q, _FRAME_SOLVERS, "weight", G=g, h=h, A=eq, b=one)
     return _onto_simplex(np.asarray(x))
+
+
+@dataclass(frozen=True)
+class _Eq12Set:
+    """One point set's target-independent half of eq 12: centred matrix, Gram, centre."""
+
+    a: np.ndarray  # (m, n) the prototypes' centred coordinates
+    wa: np.ndarray  # (m, n) a times the rows' root weights
+    root: np.ndarray  # (m,) square roots of the rows' weights
+    centre: np.ndarray  # (m,)
+    p: np.ndarray  # (n, n) wa.T @ wa plus the ridge
+
+    @classmethod
+    def of(cls, a: np.ndarray, row_weights: np.ndarray | None) -> _Eq12Set:
+        """From the raw prototype matrix ``a`` (m, n) and the rows' weights (or None)."""
+        centre = a.mean(axis=1)
+        a = a - centre[:, None]
+        if row_weights is None:
+            root, wa = np.ones(len(a)), a
+        else:
+            root = np.sqrt(np.asarray(row_weights, dtype=np.float64))
+            wa = a * root[:, None]
+        p = wa.T @ wa
+        p += np.eye(a.shape[1]) * _ridge(p)
+        return cls(a, wa, root, centre, p)
+
+
+class _Eq12:
+    """Eq 12 on several point sets of a flat target vector, by the compiled solver.
+
+    Every eq 12 path (:func:`simplex_least_squares`, :func:`frame_weights`,
+    :class:`FrameWeights`, :func:`clip_weights` at λ = 0) builds its sets with
+    :meth:`_Eq12Set.of` and solves here, so they agree to the last bit.
+    """
+
+    def __init__(self, sets: Sequence[_Eq12Set], rows: Sequence[np.ndarray] | None = None):
+        if rows is None:
+            rows = [np.arange(len(s.a)) for s in sets]
+        self._sets = list(sets)
+        self._n = sets[0].a.shape[1]
+        self._rows = np.concatenate([np.asarray(r, dtype=np.int64) for r in rows])
+        self._offsets = np.cumsum([0] + [len(s.a) for s in sets]).astype(np.int64)
+        self._a = np.ascontiguousarray(np.concatenate([s.a for s in sets]))
+        self._wa = np.ascontiguousarray(np.concatenate([s.wa for s in sets]))
+        self._root = np.concatenate([s.root for s in sets])
+        self._centre = np.concatenate([s.centre for s in sets])
+        self._p = np.ascontiguousarray(np.stack([s.p for s in sets]))
+
+    def solve(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Weights (T, S, n) and RMS misses (T, S) of flat targets (T, L)."""
+        from ._simplex import eq12_frames
+
+        targets = np.ascontiguousarray(targets, dtype=np.float64)
+        n_frames, n_sets = len(targets), len(self._sets)
+        weights = np.empty((n_frames, n_sets, self._n))
+        miss = np.empty((n_frames, n_sets))
+        status = np.empty((n_frames, n_sets), dtype=np.int64)
+        eq12_frames(
+            targets, self._rows, self._offsets, self._a, self._wa, self._root, self._centre,
+            self._p, weights, miss, status,
+        )  # fmt: skip
+        for t, s in zip(*np.nonzero(status < 0), strict=True):  # daqp where it did not converge
+            st, rows = self._sets[s], self._rows[self._offsets[s] : self._offsets[s + 1]]
+            b = targets[t, rows] - st.centre
+            weights[t, s] = _simplex_qp(st.p, -st.wa.T @ (b * st.root))
+            miss[t, s] = rms_miss(st.a, weights[t, s], b)
+        return weights, miss
 
 
 def solve_temporal(
@@ -169,8 +232,11 @@ def solve_temporal(
 ) -> np.ndarray:
     """The banded QP of eq 13-15 for one point set, all frames at once.
 
-    One sparse QP over the ``T x n`` weights, solved by piqp (clarabel if piqp
-    stops short); λ = 0 is every frame on its own.
+    One QP over the ``T x n`` weights with a block-tridiagonal Hessian, solved
+    exactly by the compiled active-set method (:func:`._simplex.temporal_qp`,
+    a few milliseconds for a thousand frames); where its iteration does not
+    settle or its result fails the KKT check, by piqp (clarabel if piqp stops
+    short).  λ = 0 is every frame on its own.
 
     Parameters
     ----------
@@ -196,25 +262,49 @@ def solve_temporal(
     array([[1., 0.],
            [0., 1.]])
     """
+    from ._simplex import temporal_qp
+
+    p, q = _temporal_problem(a, b, lam, row_weights)
+    w = np.empty_like(q)
+    if temporal_qp(p, q, float(lam), w, _TEMPORAL_ITERATIONS) < 0:
+        return _solve_temporal_qp(p, q, lam)
+    return _onto_simplex(w)
+
+
+def _temporal_problem(
+    a: np.ndarray, b: np.ndarray, lam: float, row_weights: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq 13-15's per-frame Hessian block (n, n) (ridge included) and linear terms (T, n)."""
     if lam < 0:
         raise ValueError(f"lambda must not be negative, got {lam}")
-    t, n = b.shape[0], a.shape[1]
     m = a.shape[0]
-    a, b = _centred(a, b)
+    a, b = _centred(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
     if row_weights is not None:
         root = np.sqrt(np.asarray(row_weights, dtype=np.float64))
         a, b = a * root[:, None], b * root
     ata = a.T @ a / m
-    data = sp.kron(sp.eye(t), sp.csc_matrix(ata + _ridge(ata, lam) * np.eye(n)))
+    p = ata + _ridge(ata, lam) * np.eye(a.shape[1])
+    return np.ascontiguousarray(p), np.ascontiguousarray(-(b @ a) / m)
+
+
+def _solve_temporal_qp(p: np.ndarray, q: np.ndarray, lam: float) -> np.ndarray:
+    """Eq 13-15 as one sparse QP over the ``T x n`` weights: piqp, then clarabel.
+
+    The reference of the compiled solver (:func:`._simplex.temporal_qp`) and
+    its fallback where that one's active-set iteration does not settle.
+    """
+    t, n = q.shape
+    data = sp.kron(sp.eye(t), sp.csc_matrix(p))
     if t > 1 and lam > 0:
         diff = sp.diags([-np.ones(t - 1), np.ones(t - 1)], [0, 1], shape=(t - 1, t))
         smooth = sp.kron(diff.T @ diff, sp.eye(n)) * lam
         p = (data + smooth).tocsc()
     else:
         p = data.tocsc()
-    q = -(b @ a).ravel() / m
     eq = sp.kron(sp.eye(t), sp.csc_matrix(np.ones((1, n)))).tocsc()
-    y = _solve(p, q, _TEMPORAL_SOLVERS, "temporal weight", A=eq, b=np.ones(t), lb=np.zeros(t * n))
+    y = _solve(
+        p, q.ravel(), _TEMPORAL_SOLVERS, "temporal weight", A=eq, b=np.ones(t), lb=np.zeros(t * n)
+    )
     return _onto_simplex(y.reshape(t, n))
 
 
@@ -302,8 +392,7 @@ def frame_weights(
     >>> w.round(6), miss.round(6)
     (array([[0.5, 0.5]]), array([0.]))
     """
-    pw = _check_point_weights(point_weights, protos.shape[1])
-    return _per_set(protos, sets, target, simplex_least_squares, point_weights=pw)
+    return FrameWeights(protos, sets, point_weights)(target)
 
 
 class FrameWeights:
@@ -339,34 +428,29 @@ class FrameWeights:
     ) -> None:
         n = len(protos)
         pw = _check_point_weights(point_weights, protos.shape[1])
-        self._sets = [np.asarray(idx) for idx in sets]
-        self._n = n
-        self._a, self._wa, self._centre, self._p, self._root = [], [], [], [], []
-        for idx in self._sets:
-            a = protos[:, idx].reshape(n, -1).T
-            centre = a.mean(axis=1)
-            a = a - centre[:, None]
-            rows = _rows(pw, idx)
-            root = None if rows is None else np.sqrt(rows)
-            wa = a if root is None else a * root[:, None]
-            p = wa.T @ wa
-            p += np.eye(n) * _ridge(p)
-            self._a.append(a)
-            self._wa.append(wa)
-            self._centre.append(centre)
-            self._p.append(p)
-            self._root.append(root)
+        idxs = [np.asarray(idx) for idx in sets]
+        parts = [_Eq12Set.of(protos[:, idx].reshape(n, -1).T, _rows(pw, idx)) for idx in idxs]
+        rows = [(2 * idx[:, None] + np.arange(2)).ravel() for idx in idxs]  # (x, y) of each
+        self._eq12 = _Eq12(parts, rows)
 
     def __call__(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Weights (S, n) and RMS misses (S,) for one frame's points ``target`` (P, 2)."""
-        weights, misses = np.empty((len(self._sets), self._n)), np.empty(len(self._sets))
-        for s, idx in enumerate(self._sets):
-            a, root = self._a[s], self._root[s]
-            b = target[idx].reshape(-1) - self._centre[s]
-            w = _simplex_qp(self._p[s], -self._wa[s].T @ (b if root is None else b * root))
-            weights[s] = w
-            misses[s] = rms_miss(a, w, b)
-        return weights, misses
+        w, miss = self._eq12.solve(np.asarray(target, dtype=np.float64).reshape(1, -1))
+        return w[0], miss[0]
+
+    def clip(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Weights (T, S, n) and misses (T, S) of every frame ``targets`` (T, P, 2), in one call.
+
+        Example
+        -------
+        >>> import numpy as np
+        >>> protos = np.array([[[0.0, 0.0], [1.0, 0.0]], [[0.0, 2.0], [1.0, 2.0]]])
+        >>> FrameWeights(protos, [np.arange(2)]).clip(protos)[0].round(6)[:, 0]
+        array([[1., 0.],
+               [0., 1.]])
+        """
+        targets = np.asarray(targets, dtype=np.float64)
+        return self._eq12.solve(targets.reshape(len(targets), -1))
 
 
 def clip_weights(
@@ -408,10 +492,15 @@ def clip_weights(
     if lam < 0:
         raise ValueError(f"lambda must not be negative, got {lam}")
 
-    def solve(a: np.ndarray, b: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
-        if lam == 0:
-            return np.stack([simplex_least_squares(a, bt, rows) for bt in b])
-        return solve_temporal(a, b, lam, rows)
-
     pw = _check_point_weights(point_weights, protos.shape[1])
-    return _per_set(protos, sets, targets, solve, progress, pw)
+    if lam == 0:  # every frame on its own: all frames of a set in one compiled call
+        loop: Iterable = range(len(sets))
+        weights, misses = [], []
+        for s in loop if progress is None else progress(loop, "weights"):
+            w, miss = FrameWeights(protos, [sets[s]], pw).clip(targets)
+            weights.append(w[:, 0])
+            misses.append(miss[:, 0])
+        return np.stack(weights, axis=-2), np.stack(misses, axis=-1)
+    return _per_set(
+        protos, sets, targets, lambda a, b, rows: solve_temporal(a, b, lam, rows), progress, pw
+    )
