@@ -312,12 +312,11 @@ def plan(
     if span.clamped.any():
         warnings.warn(span.message(), ClampWarning, stacklevel=2)
     selections = [synth.select(synth.mode_weights(w, mode), mode) for w in weights]
-    first, second, alpha = hold_choices(
-        np.stack([s.first for s in selections]), settings.hold, settings.fade
-    )
     index = np.min_scalar_type(synth.model.n_prototypes - 1)
     frames = min(settings.fade, settings.hold)
-    step = np.rint(alpha * (frames + 1)).astype(np.min_scalar_type(frames))
+    # hold_choices, in the plan's own integer types (its fades as steps: equal, a test holds)
+    raw = np.stack([s.first for s in selections]).astype(index)
+    first, second, step = _held(raw, settings.hold, frames, np.min_scalar_type(frames))
     return Plan(
         mode=mode,
         synthesis=synth.settings,
@@ -327,8 +326,8 @@ def plan(
         weights=np.stack([s.weights for s in selections]),
         region_modes=np.array([s.modes for s in selections]),
         group_of_band=selections[0].group_of_band,
-        first=first.astype(index),
-        second=second.astype(index),
+        first=first,
+        second=second,
         fade_step=step,
         fade_frames=frames,
         residual=miss,
@@ -405,38 +404,61 @@ def hold_choices(
     if hold < 1 or fade < 0:
         raise ValueError("hold must be at least 1 and fade not negative")
     fade = min(fade, hold)
-    raw = np.asarray(raw)
+    return _held(np.asarray(raw), hold, fade, np.float32)
+
+
+def _held(
+    raw: np.ndarray, hold: int, fade: int, step_type: type | np.dtype
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`hold_choices`; with an integer ``step_type`` the fades as steps instead.
+
+    A float ``step_type`` gives ``alpha``; an integer one the steps, ``alpha
+    = step / (fade + 1)`` (0: not fading).  ``first`` and ``second`` have
+    ``raw``'s type, so :func:`plan` hands in
+    the choices as the plan keeps them (one byte) and writes a quarter of the
+    bytes (90,000 units a frame: the writing was most of the time).
+    """
     first = np.empty(raw.shape, dtype=raw.dtype)  # C order: the kernel writes through views
     second = np.empty(raw.shape, dtype=raw.dtype)
-    alpha = np.zeros(raw.shape, dtype=np.float32)
+    step = np.empty(raw.shape, dtype=step_type)
     if len(raw):
         flat = np.ascontiguousarray(raw.reshape(len(raw), -1))
-        _hold_kernel(flat, hold, fade, first.reshape(flat.shape), second.reshape(flat.shape),
-                     alpha.reshape(flat.shape))  # fmt: skip
-    return first, second, alpha
+        shape = flat.shape
+        as_alpha = np.issubdtype(step.dtype, np.floating)
+        _hold_kernel(flat, hold, fade, first.reshape(shape), second.reshape(shape),
+                     step.reshape(shape), as_alpha)  # fmt: skip
+    return first, second, step
 
 
 @numba.njit(cache=True, nogil=True)
-def _hold_kernel(raw, hold, fade, first, second, alpha):  # pragma: no cover - compiled
-    """:func:`hold_choices` on (T, U) units: frames in order, units along the rows."""
+def _hold_kernel(raw, hold, fade, first, second, step, as_alpha):  # pragma: no cover
+    """:func:`_held` on (T, U) units: frames in order, units along the rows."""
     n_frames, n_units = raw.shape
     current = raw[0].copy()
     previous = raw[0].copy()
     since = np.full(n_units, hold, dtype=np.int64)  # frames since the last change
     for t in range(n_frames):
         for u in range(n_units):
-            if raw[t, u] != current[u] and since[u] >= hold:
-                previous[u] = current[u]
-                current[u] = raw[t, u]
-                since[u] = 0
+            c = current[u]
+            s = since[u]
+            if raw[t, u] != c and s >= hold:
+                previous[u] = c
+                c = raw[t, u]
+                current[u] = c
+                s = 0
             else:
-                since[u] += 1
-            if since[u] < fade:
+                s += 1
+            since[u] = s
+            if s < fade:
                 first[t, u] = previous[u]
-                alpha[t, u] = np.float32((since[u] + 1) / (fade + 1))
+                if as_alpha:
+                    step[t, u] = (s + 1) / (fade + 1)  # float64, rounded once to the array's
+                else:
+                    step[t, u] = s + 1
             else:
-                first[t, u] = current[u]
-            second[t, u] = current[u]
+                first[t, u] = c
+                step[t, u] = 0
+            second[t, u] = c
 
 
 def retarget(

@@ -10,8 +10,16 @@ adds λ Σ_t ||y_{t+1} - y_t||² over frames (``b`` per frame, the data term
 divided by the number of coordinates ``m`` so that λ means the same for small
 and large regions: one unit of λ trades a weight jump of 1 against a mean
 squared miss of 1 px²).  They share the formulation here: centring, ridge,
-the solver loop, the projection back onto the simplex, and the loop over
-point sets.
+the projection back onto the simplex, and the loop over point sets.
+
+Both are solved exactly by compiled active-set methods (:mod:`._simplex`):
+eq 12 for every region of a frame in one call, eq 13-15 as one
+block-tridiagonal KKT system per active-set step.  daqp and piqp, the
+general solvers they replaced, are their fallbacks and, in the tests, their
+oracles (daqp at a primal tolerance of 1e-12: at its default, 1e-6, it stops
+up to 1.6e-5 short on a weight in the clips' rank-deficient regions, where
+ours meets the KKT conditions to 1e-14; piqp stops up to 7e-6 short on the
+clips, ours equals an exact dense active-set solve to 3e-13).
 
 Every point may carry a weight in the least squares (``point_weights``,
 :attr:`facedetail.landmarks.PointScheme.point_weights`): its two coordinates'
@@ -400,9 +408,11 @@ class FrameWeights:
 
     Per point set, the centred prototype matrix, its Gram matrix with the
     ridge and the centre are fixed by the model; a frame then costs one
-    matrix-vector product and one call of daqp (the exact active-set solver,
-    with the simplex as simple bounds and one equality) per set, as in
+    compiled call (``nogil``) for every set: the matrix-vector product, the
+    exact active-set solve (:func:`._simplex.simplex_qp`, a few microseconds a
+    set; daqp where it does not converge) and the miss, as in
     :func:`simplex_least_squares`, so it equals :func:`frame_weights` exactly.
+    22 regions of 22 prototypes: 0.15 ms a frame (daqp region by region: 3.8).
 
     Parameters
     ----------
