@@ -12,8 +12,12 @@ compiled active-set solver) against the daqp loop it replaced (one
 ``daqp.solve`` per region, the same Gram matrices), over every frame of the
 track; the model's prototypes (22) and twice as many (the model's plus as many
 of the track's frames, farthest-point sampled in canvas coordinates: the cost
-of a 44-prototype model's solve).  ``max_weight_diff`` is the largest
-difference of a weight between the two.
+of a 44-prototype model's solve).  The largest difference of a weight to
+daqp as main called it (default tolerances: it stops short in rank-deficient
+regions) and to daqp at a primal tolerance of 1e-12 (the tests' oracle);
+where the latter differ by more than 1e-9, each one's KKT violation
+(stationarity on the support, the least multiplier off it, relative to max |P|):
+the one that meets the conditions is the optimum.
 
 ``temporal``: eq 13-15 (λ of :class:`AnimationSettings`) over the whole
 track, per region: the compiled primal-dual active-set solver against piqp on
@@ -21,7 +25,8 @@ the same sparse QP (the path it replaced), ms per region and per frame of the
 track, the largest weight difference, and how many regions fell back to piqp.
 
 ``hold_choices``: the plan's held choices (auto mode) of the whole track,
-compiled against the numpy loop it replaced (equal results asserted).
+compiled against the numpy loop it replaced (equal results asserted), and as
+:func:`~facedetail.animation.plan` calls it (choices and fade steps in bytes).
 
 ``plan``: :func:`facedetail.animation.plan` of the track (new code), ms a frame.
 
@@ -51,8 +56,19 @@ def _best(fn, repeat: int) -> tuple[float, object]:
     return best, out
 
 
-def _daqp_frame(weights, protos, sets, point_weights):
+def _daqp_main(weights, p, q):
+    """daqp as main (c82f158) called it: default tolerances (primal 1e-6)."""
+    import daqp
+
+    eq, upper, lower, sense = weights._simplex_constraints(len(q))
+    x, _, flag, _ = daqp.solve(p, q, eq, upper, lower, sense)
+    assert flag > 0
+    return weights._onto_simplex(np.asarray(x))
+
+
+def _daqp_frame(weights, protos, sets, point_weights, solve=None):
     """Eq 12 as main (c82f158) solved it: per region, one daqp call (same P and q)."""
+    solve_qp = solve or (lambda p, q: _daqp_main(weights, p, q))
     parts = []
     for idx in sets:
         part = weights._Eq12Set.of(
@@ -64,7 +80,7 @@ def _daqp_frame(weights, protos, sets, point_weights):
         out = np.empty((len(parts), len(protos)))
         for s, (idx, part) in enumerate(parts):
             b = target[idx].reshape(-1) - part.centre
-            out[s] = weights._simplex_qp(part.p, -part.wa.T @ (b * part.root))
+            out[s] = solve_qp(part.p, -part.wa.T @ (b * part.root))
             weights.rms_miss(part.a, out[s], b)
         return out
 
@@ -102,6 +118,37 @@ def _farthest(points: np.ndarray, start: np.ndarray, k: int) -> np.ndarray:
     return points[chosen]
 
 
+def _kkt(p, q, w) -> tuple[float, float]:
+    """Stationarity on the support and the least multiplier off it, relative to max |P|."""
+    g = p @ w + q
+    free = w > 0
+    mu = g[free].mean()
+    scale = np.abs(p).max()
+    least = (g[~free] - mu).min() if (~free).any() else 0.0
+    return float(np.abs(g[free] - mu).max() / scale), float(min(least, 0.0) / scale)
+
+
+def _disagreements(weights, protos, sets, pw, targets, w_new, w_ref) -> dict:
+    """Where the two differ by more than 1e-9: each one's worst KKT violation there."""
+    mine, ref = [0.0, 0.0], [0.0, 0.0]
+    count = 0
+    for s, idx in enumerate(sets):
+        part = weights._Eq12Set.of(
+            protos[:, idx].reshape(len(protos), -1).T, weights._rows(pw, idx)
+        )
+        for t in np.flatnonzero(np.abs(w_new[:, s] - w_ref[:, s]).max(1) > 1e-9):
+            count += 1
+            q = -part.wa.T @ ((targets[t, idx].reshape(-1) - part.centre) * part.root)
+            for worst, w in ((mine, w_new[t, s]), (ref, w_ref[t, s])):
+                st, dual = _kkt(part.p, q, w)
+                worst[0], worst[1] = max(worst[0], st), min(worst[1], dual)
+    return {
+        "solves_differing_by_more_than_1e-9": count,
+        "there_new_kkt_stationarity_and_least_multiplier": mine,
+        "there_daqp_kkt_stationarity_and_least_multiplier": ref,
+    }
+
+
 def _eq12(weights, protos, sets, pw, targets, repeat) -> dict:
     new = weights.FrameWeights(protos, sets, pw)
     old = _daqp_frame(weights, protos, sets, pw)
@@ -110,6 +157,8 @@ def _eq12(weights, protos, sets, pw, targets, repeat) -> dict:
     t_new, w_new = _best(lambda: np.stack([new(t)[0] for t in targets]), repeat)
     t_clip, w_clip = _best(lambda: new.clip(targets)[0], repeat)
     assert np.array_equal(w_clip, w_new)
+    tight = _daqp_frame(weights, protos, sets, pw, weights._simplex_qp)
+    w_tight = np.stack([tight(t) for t in targets])
     n = len(targets)
     return {
         "prototypes": len(protos),
@@ -119,7 +168,11 @@ def _eq12(weights, protos, sets, pw, targets, repeat) -> dict:
         "new_ms_per_frame": round(1e3 * t_new / n, 4),
         "new_clip_call_ms_per_frame": round(1e3 * t_clip / n, 4),
         "speedup": round(t_old / t_new, 1),
-        "max_weight_diff": float(np.abs(w_old - w_new).max()),
+        "max_weight_diff_to_daqp_default": float(np.abs(w_old - w_new).max()),
+        "max_weight_diff_to_daqp_primal_tol_1e-12": float(np.abs(w_tight - w_new).max()),
+        "vs_daqp_primal_tol_1e-12": _disagreements(
+            weights, protos, sets, pw, targets, w_new, w_tight
+        ),
     }
 
 
@@ -187,12 +240,18 @@ def main() -> None:
     t_new, new = _best(lambda: hold_choices(raw, settings.hold, settings.fade), args.repeat)
     for x, y in zip(old, new, strict=True):
         assert x.dtype == y.dtype and np.array_equal(x, y)
+    index = np.min_scalar_type(len(protos) - 1)
+    steps = np.min_scalar_type(settings.fade)
+    t_plan_hold, _ = _best(
+        lambda: animation._held(raw.astype(index), settings.hold, settings.fade, steps), args.repeat
+    )
     n = len(targets)
     result["hold_choices"] = {
         "units": int(np.prod(raw.shape[1:])),
         "numpy_loop_ms_per_frame": round(1e3 * t_old / n, 3),
         "new_ms_per_frame": round(1e3 * t_new / n, 4),
         "speedup": round(t_old / t_new, 1),
+        "as_the_plan_calls_it_ms_per_frame": round(1e3 * t_plan_hold / n, 4),
     }
     t_plan, _ = _best(lambda: animation.plan(synth, points), args.repeat)
     result["plan_ms_per_frame"] = round(1e3 * t_plan / n, 2)
