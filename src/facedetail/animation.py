@@ -414,9 +414,9 @@ def _held(
 
     A float ``step_type`` gives ``alpha``; an integer one the steps, ``alpha
     = step / (fade + 1)`` (0: not fading).  ``first`` and ``second`` have
-    ``raw``'s type, so :func:`plan` hands in
-    the choices as the plan keeps them (one byte) and writes a quarter of the
-    bytes (90,000 units a frame: the writing was most of the time).
+    ``raw``'s type, so :func:`plan` hands in the choices as the plan keeps
+    them (one byte) and writes a quarter of the bytes (90,000 units a frame:
+    the writing was most of the time).
     """
     first = np.empty(raw.shape, dtype=raw.dtype)  # C order: the kernel writes through views
     second = np.empty(raw.shape, dtype=raw.dtype)
