@@ -531,6 +531,14 @@ def animate(
 
 
 def _render_all(synth: Synthesizer, made: Plan, progress: Progress | None) -> Iterator[np.ndarray]:
-    loop = range(made.n_frames)
-    for t in loop if progress is None else progress(loop, "frames"):
-        yield render(synth, made, t)
+    """Every frame in order, two at a time where the machine allows (as ``render_drive``)."""
+    from .io import frame_threads, map_ordered
+
+    def frames() -> Iterator[np.ndarray]:
+        yield render(synth, made, 0)  # in this thread: numba chooses its threading layer here
+        yield from map_ordered(
+            lambda t: render(synth, made, t), range(1, made.n_frames), frame_threads()
+        )
+
+    loop = frames()
+    yield from loop if progress is None else progress(loop, "frames", total=made.n_frames)
