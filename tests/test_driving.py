@@ -503,3 +503,14 @@ def test_a_retargeted_gaze_is_the_drivers_eye_fraction(tmp_path, iris_model):
     moved = drive.points[1, 68:70] - drive.points[0, 68:70]
     actor_eye = np.linalg.norm(neutral[39] - neutral[36])
     assert np.all(np.abs(moved[:, 0] / actor_eye - 0.1) < 0.03), moved
+
+
+def test_a_drive_left_midway_stops_its_frame_threads(tmp_path, synth):
+    import threading
+
+    sm = synthetic_model()
+    drive = load_drive(_write_points(tmp_path / "drive.json", sm.points[:12]), sm.model)
+    frames = render_drive(synth, plan(synth, drive.points), drive, threads=2)
+    next(frames), next(frames)
+    frames.close()
+    assert not [t for t in threading.enumerate() if t.name.startswith("frame")]

@@ -540,5 +540,11 @@ def _render_all(synth: Synthesizer, made: Plan, progress: Progress | None) -> It
             lambda t: render(synth, made, t), range(1, made.n_frames), frame_threads()
         )
 
-    loop = frames()
-    yield from loop if progress is None else progress(loop, "frames", total=made.n_frames)
+    made_frames = frames()
+    try:
+        if progress is None:
+            yield from made_frames
+        else:
+            yield from progress(made_frames, "frames", total=made.n_frames)
+    finally:  # left midway: the frame threads stop here, not at collection
+        made_frames.close()

@@ -677,11 +677,13 @@ def _render_span(
         yield one(span[0])  # in this thread: numba chooses its threading layer here
         yield from map_ordered(one, span[1:], frame_threads(threads))
 
-    loop = frames()
-    if progress is not None:
-        loop = progress(loop, "frames", total=len(drive.span))
+    made = frames()
+    loop = made if progress is None else progress(made, "frames", total=len(drive.span))
     left = driver_frames(drive) if side_by_side else None
-    for frame in loop:
-        if left is not None:
-            frame = beside(next(left), frame)
-        yield frame
+    try:
+        for frame in loop:
+            if left is not None:
+                frame = beside(next(left), frame)
+            yield frame
+    finally:  # left midway (closed, interrupted): the frame threads stop here, not at collection
+        made.close()
