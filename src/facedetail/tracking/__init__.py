@@ -28,18 +28,23 @@ from .._types import Progress, no_progress
 from ..errors import InputError
 from ._dlib import DlibTracker
 from ._iris import IrisTracker
+from ._lids import LidTracker, correct_lids, eye_apertures
 from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smooth_track
 
 __all__ = [
     "DEFAULT_SMOOTH",
     "GAZE_DEFAULT",
+    "LIDS_DEFAULT",
     "MAX_SMOOTH",
     "OUTSIDE_TOLERANCE",
     "DlibTracker",
     "IrisTracker",
+    "LidTracker",
     "Tracker",
     "align_track",
     "check_smooth",
+    "correct_lids",
+    "eye_apertures",
     "gaze_tracker",
     "how_tracked",
     "inside_frame",
@@ -58,6 +63,8 @@ __all__ = [
 MAX_SMOOTH = 1000.0
 #: Whether ``track``, ``build`` and ``evaluate`` find the irises when ``--gaze`` is not given.
 GAZE_DEFAULT = False
+#: Whether tracking corrects dlib's lids from the image (:func:`correct_lids`) when not told.
+LIDS_DEFAULT = True
 #: Frames on each side of a chosen frame that ``track_around`` tracks for stabilization.
 AROUND = 7
 
@@ -152,7 +159,8 @@ def track_frames(
     frames : iterable of ndarray, shape (H, W, 3), uint8
         RGB frames, in time order when ``smooth`` is used.
     tracker : Tracker, optional
-        A tracker to reuse (a new :class:`DlibTracker` by default).
+        A tracker to reuse (by default a new :class:`DlibTracker`, with the lids corrected
+        from the image when :data:`LIDS_DEFAULT`: :func:`gaze_tracker`).
     progress : callable, optional
         ``progress(iterable, description)`` wrapping the frame loop.
     smooth : float
@@ -170,7 +178,7 @@ def track_frames(
     --------
     >>> points, found = track_frames(source.iter_frames(), smooth=10)  # doctest: +SKIP
     """
-    tracker = tracker or DlibTracker()
+    tracker = tracker or gaze_tracker()
     n = tracker.n_points
     loop = frames if progress is None else progress(frames, "track")
     points, found, flows = [], [], []
@@ -226,11 +234,16 @@ def how_tracked(smooth: float | None, kind: str, gaze: bool) -> str:
     return note + (", with the irises (--gaze on)" if gaze else "")
 
 
-def gaze_tracker(tracker: Tracker | None = None, gaze: bool = False) -> Tracker:
+def gaze_tracker(
+    tracker: Tracker | None = None, gaze: bool = False, lids: bool | None = None
+) -> Tracker:
     """The tracker to use: ``tracker`` (a new :class:`DlibTracker` by default), with irises.
 
     With ``gaze`` a tracker without irises is wrapped in :class:`IrisTracker`; one that
-    has them already is used as it is.
+    has them already is used as it is.  With ``lids`` (default :data:`LIDS_DEFAULT`) a
+    :class:`DlibTracker` is first wrapped in :class:`LidTracker`, whose lids follow the
+    image (:func:`correct_lids`), so that the irises are looked for in the corrected eyes;
+    other trackers are not: the correction is for dlib's loose eye outlines.
 
     Examples
     --------
@@ -238,6 +251,8 @@ def gaze_tracker(tracker: Tracker | None = None, gaze: bool = False) -> Tracker:
     'dlib68_iris'
     """
     tracker = tracker or DlibTracker()
+    if (LIDS_DEFAULT if lids is None else lids) and isinstance(tracker, DlibTracker):
+        tracker = LidTracker(tracker)
     if gaze and tracker.scheme_name != IrisTracker.scheme_name:
         tracker = IrisTracker(tracker)
     return tracker
@@ -266,6 +281,7 @@ def track_source(
     progress: Progress | None = None,
     ahead: int | None = None,
     gaze: bool = False,
+    lids: bool | None = None,
 ):
     """Track every frame of a video or image folder.
 
@@ -286,6 +302,9 @@ def track_source(
         0: decode in this thread).
     gaze : bool
         Add the iris centres (:class:`IrisTracker`, scheme ``dlib68_iris``).
+    lids : bool, optional
+        Correct a :class:`DlibTracker`'s lids from the image (:class:`LidTracker`;
+        default :data:`LIDS_DEFAULT`).
 
     Returns
     -------
@@ -302,7 +321,7 @@ def track_source(
     from ..io import AHEAD, Track, read_ahead
 
     strength = check_smooth(smooth, source.kind)
-    tracker = gaze_tracker(tracker, gaze)
+    tracker = gaze_tracker(tracker, gaze, lids)
     wrap = progress or no_progress
     with read_ahead(source.iter_frames(), AHEAD if ahead is None else ahead) as decoded:
         frames = wrap(decoded, "track", total=len(source))
@@ -317,12 +336,13 @@ def track_around(
     smooth: float | None = None,
     tracker: Tracker | None = None,
     gaze: bool = False,
+    lids: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Points of one frame, stabilized over the frames around it.
 
     Stabilizing needs the neighbours, so the :data:`AROUND` frames on each side
     are tracked too (just the one frame when ``smooth`` is 0).  ``gaze`` adds
-    the iris centres (:class:`IrisTracker`).
+    the iris centres (:class:`IrisTracker`); ``lids`` as :func:`track_source`.
 
     Returns
     -------
@@ -342,7 +362,7 @@ def track_around(
     if not strength:
         lo, hi = index, index + 1
     frames = source.read(list(range(lo, hi)))
-    points, found = track_frames(frames, gaze_tracker(tracker, gaze), smooth=strength)
+    points, found = track_frames(frames, gaze_tracker(tracker, gaze, lids), smooth=strength)
     if not found[index - lo]:
         raise InputError(f"{source.path}: no whole face in frame {index}")
     return points[index - lo], frames[index - lo]
