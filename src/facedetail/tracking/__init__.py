@@ -63,8 +63,9 @@ __all__ = [
 MAX_SMOOTH = 1000.0
 #: Whether ``track``, ``build`` and ``evaluate`` find the irises when ``--gaze`` is not given.
 GAZE_DEFAULT = False
-#: Whether tracking corrects dlib's lids from the image (:func:`correct_lids`) when not told.
-LIDS_DEFAULT = True
+#: Whether tracking corrects dlib's lids from the image (:func:`correct_lids`) when not told:
+#: off, because on woman-frown it narrows open eyes (``benchmarks/lids.py``).
+LIDS_DEFAULT = False
 #: Frames on each side of a chosen frame that ``track_around`` tracks for stabilization.
 AROUND = 7
 

@@ -13,8 +13,10 @@ removed by a grey opening:
 
 1. each row's horizontal gradient strength is the :data:`_ROW_PERCENTILE`
    percentile of ``|d/dx|`` (Sobel) over the columns between the corners,
-   divided by the patch's brightness range (5th to 95th percentile), so that
-   it does not depend on lighting or skin;
+   divided by the strength of the lid edges in the same patch (the 90th
+   percentile over rows of each row's median ``|d/dy|``: the lash line and the
+   lid margins, there whether the eye is open or shut), so that it depends
+   neither on lighting and skin nor on how sharp the video is;
 2. the aperture is the number of rows whose strength passes
    :data:`EDGE_THRESHOLD`, counted softly (a ramp :data:`EDGE_SOFTNESS` wide,
    so that it changes smoothly with the image), in eye widths;
@@ -26,7 +28,10 @@ removed by a grey opening:
    :data:`LOWER_SHARE` of the way, as in a blink; the corners stay.
 
 The constants were chosen on man-mouth and woman-eyes against MediaPipe's lid
-gap (``benchmarks/lids.py``) and confirmed on man-pucker and woman-frown.
+gap (``benchmarks/lids.py``) and checked on man-pucker (better: correlation with
+MediaPipe 0.86 -> 0.91) and woman-frown, where it narrows some open eyes (her
+dim, soft-focus eyes show weak iris edges): so the correction is off by default
+(:data:`facedetail.tracking.LIDS_DEFAULT`).
 """
 
 from __future__ import annotations
@@ -47,22 +52,24 @@ __all__ = [
     "eye_apertures",
 ]
 
-#: Least row strength (horizontal gradient over the patch's brightness range) counted as
-#: a row of the open eye.  Chosen on man-mouth and woman-eyes from 0.04-0.12: 0.06 leaves a
-#: shut eye 0.1-0.25 of open, 0.08 cuts into open eyes (correlation with MediaPipe drops).
-EDGE_THRESHOLD = 0.07
-#: Width of the soft ramp around :data:`EDGE_THRESHOLD` (0.02 and 0.04 tried; 0.04 is
-#: smoother and as good on the decide clips).
-EDGE_SOFTNESS = 0.04
-#: The lid gap allowed, per eye width of aperture counted (1, 1.3 tried: 1.3 keeps open
-#: eyes at dlib's gap, mean difference from MediaPipe 0.02-0.03 eye widths on the decide
-#: clips, against 0.03-0.09 at 1).
+#: Least row strength (horizontal gradient over the lid edges' strength) counted as a row
+#: of the open eye.  Chosen on man-mouth and woman-eyes from 0.3-0.8: at 0.6 a shut eye
+#: keeps 0.11-0.14 of its open gap, at 0.7 0.04 (and the least correlation of an eye with
+#: MediaPipe is 0.886); normalizing by the patch's brightness range instead was worse
+#: (0.858 at best, shut 0.17).
+EDGE_THRESHOLD = 0.7
+#: Width of the soft ramp around :data:`EDGE_THRESHOLD` (half of it).
+EDGE_SOFTNESS = 0.35
+#: The lid gap allowed, per eye width of aperture counted (1, 1.3, 1.6 tried on the decide
+#: clips: 1.3 shuts shut eyes best, 0.04 of open at most, with the same correlation).
 APERTURE_SCALE = 1.3
 #: How much of a lid pair's closing the lower lid does (in a blink the upper lid drops).
 LOWER_SHARE = 0.3
 #: Percentile over the columns of each row's horizontal gradient (the limbus spans a few
 #: columns of the row, so a high percentile, not the mean).
 _ROW_PERCENTILE = 90.0
+#: Percentile over the rows of their median vertical gradient: the lid edges' strength.
+_LID_PERCENTILE = 90.0
 #: Columns between these fractions of the corner-to-corner width count.
 _COLUMNS = (0.15, 0.85)
 #: Patch size (width, height) in eye widths, centred on the eye contour (the iris patch's).
@@ -138,11 +145,12 @@ def _aperture(grey: np.ndarray, contour: np.ndarray) -> float:
         borderMode=cv2.BORDER_REPLICATE,
     )
     patch = cv2.morphologyEx(patch, cv2.MORPH_OPEN, _KERNEL)
-    gx = np.abs(cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3)) / 8.0
+    gx = np.abs(cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3))
+    gy = np.abs(cv2.Sobel(patch, cv2.CV_32F, 0, 1, ksize=3))
     x0 = (pw - PATCH_EYE_WIDTH) / 2
     lo, hi = (int(x0 + f * PATCH_EYE_WIDTH) for f in _COLUMNS)
-    lo_b, hi_b = _percentiles(patch.ravel(), (5.0, 95.0))
-    strength = _row_percentile(gx[:, lo:hi], _ROW_PERCENTILE) / max(hi_b - lo_b, 1.0)
+    lids = _percentiles(_row_percentile(gy[:, lo:hi], 50.0), (_LID_PERCENTILE,))[0]
+    strength = _row_percentile(gx[:, lo:hi], _ROW_PERCENTILE) / max(lids, 1e-3)
     rows = np.clip((strength - EDGE_THRESHOLD) / EDGE_SOFTNESS + 0.5, 0.0, 1.0)
     return float(rows.sum() / PATCH_EYE_WIDTH)
 
@@ -183,7 +191,7 @@ def eye_apertures(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def _apertures(frame: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """:func:`eye_apertures` of checked input."""
-    # Only the region around the eyes is made grey (the patches reach 0.8 eye widths out of the contours).
+    # Only the region around the eyes is made grey (the patches reach 0.8 eye widths out).
     eyes = pts[36:48]
     reach = 0.5 * max(float(np.ptp(eyes[:, 0])), 1.0)  # about 1.2 eye widths
     h, w = frame.shape[:2]
