@@ -1,0 +1,194 @@
+"""The lid correction: dlib's lids moved to the eye opening the image shows."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from conftest import clip_path
+
+from facedetail.errors import InputError
+from facedetail.tracking import (
+    DlibTracker,
+    IrisTracker,
+    LidTracker,
+    correct_lids,
+    eye_apertures,
+    gaze_tracker,
+)
+from facedetail.tracking._lids import LOWER_SHARE
+
+WIDTH = 60
+#: A loose dlib outline of a level eye 60 px wide: lid gap 18 px (0.3 eye widths).
+LOOSE_EYE = np.array([[30, 50], [50, 39], [70, 39], [90, 50], [70, 57], [50, 57]], float)
+
+
+def gap(points: np.ndarray, first: int = 36) -> float:
+    """Mean lid gap of a level eye (points first..first+5), in eye widths."""
+    p = points[first : first + 6]
+    return float(((p[5, 1] - p[1, 1]) + (p[4, 1] - p[2, 1])) / 2 / (p[3, 0] - p[0, 0]))
+
+
+def eye_image(aperture: float) -> tuple[np.ndarray, np.ndarray]:
+    """A drawn eye (skin, sclera, an iris disc, a lash line) opened ``aperture`` eye widths.
+
+    Both eyes of the returned points are the same loose outline, :data:`LOOSE_EYE`.
+    """
+    h, w = 100, 140
+    img = np.full((h, w), 150, np.float32)
+    x = np.arange(30, 91)
+    t = (x - 30) / WIDTH
+    up = 50 - 0.6 * aperture * WIDTH * np.sin(np.pi * t)
+    lo = 50 + 0.4 * aperture * WIDTH * np.sin(np.pi * t)
+    if aperture > 0:
+        poly = np.concatenate([np.stack([x, up], 1), np.stack([x, lo], 1)[::-1]])
+        opening = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(opening, [np.round(poly * 16).astype(np.int32)], 1, shift=4)
+        iris = np.zeros((h, w), np.uint8)
+        cv2.circle(iris, (60, 50), round(0.24 * WIDTH), 1, -1)
+        img[opening > 0] = 225
+        img[(opening > 0) & (iris > 0)] = 70
+    lash = np.round(np.stack([x, up], 1) * 16).astype(np.int32)
+    cv2.polylines(img, [lash], False, 60, 2, shift=4)
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    frame = np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    points = np.zeros((68, 2))
+    points[36:42] = points[42:48] = LOOSE_EYE
+    return frame, points
+
+
+# ------------------------------------------------------------------ drawn eyes
+def test_an_open_eye_keeps_dlibs_lids():
+    frame, points = eye_image(0.35)
+    np.testing.assert_array_equal(correct_lids(frame, points), points)
+
+
+@pytest.mark.parametrize("aperture", [0.17, 0.1])
+def test_a_narrowed_eye_closes_to_its_aperture(aperture):
+    frame, points = eye_image(aperture)
+    out = correct_lids(frame, points)
+    assert gap(points) == pytest.approx(0.3)
+    assert gap(out) == pytest.approx(aperture, abs=0.03)
+    assert gap(out, 42) == pytest.approx(gap(out))
+
+
+def test_a_shut_eye_closes_to_a_line_the_upper_lid_dropping():
+    frame, points = eye_image(0.0)
+    assert eye_apertures(frame, points).tolist() == [0.0, 0.0]
+    out = correct_lids(frame, points)
+    assert gap(out) == pytest.approx(0.0, abs=1e-9)
+    # The upper lid falls 1 - LOWER_SHARE of the 18 px, the lower rises the rest.
+    assert out[37, 1] - points[37, 1] == pytest.approx((1 - LOWER_SHARE) * 18)
+    assert points[41, 1] - out[41, 1] == pytest.approx(LOWER_SHARE * 18)
+
+
+def test_only_the_lid_points_move():
+    frame, points = eye_image(0.0)
+    points[:36] = np.column_stack([np.arange(36), np.arange(36)])
+    points[48:] = np.column_stack([np.arange(20), np.arange(20)])
+    moved = np.flatnonzero((correct_lids(frame, points) != points).any(axis=1))
+    assert moved.tolist() == [37, 38, 40, 41, 43, 44, 46, 47]
+
+
+def test_apertures_grow_with_the_opening():
+    readings = [eye_apertures(*eye_image(a))[0] for a in (0.0, 0.1, 0.17, 0.25, 0.35)]
+    assert np.all(np.diff(readings) > 0), readings
+
+
+def test_crossed_lids_are_left_alone():
+    frame, points = eye_image(0.0)
+    points[[37, 38, 43, 44], 1] = 60.0  # upper lid below the lower
+    np.testing.assert_array_equal(correct_lids(frame, points), points)
+
+
+def test_extra_points_are_kept():
+    frame, points = eye_image(0.0)
+    more = np.vstack([points, [[5.0, 6.0], [7.0, 8.0]]])
+    out = correct_lids(frame, more)
+    assert out.shape == (70, 2) and out[68:].tolist() == [[5.0, 6.0], [7.0, 8.0]]
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_frames_and_points_are_refused():
+    frame, points = eye_image(0.2)
+    with pytest.raises(InputError, match="RGB uint8 array, got float64"):
+        correct_lids(frame.astype(float), points)
+    with pytest.raises(InputError, match=r"shape \(H, W, 3\), got \(100, 140\)"):
+        correct_lids(frame[..., 0], points)
+    with pytest.raises(InputError, match=r"68 points .* got shape \(40, 2\)"):
+        correct_lids(frame, points[:40])
+    bad = points.copy()
+    bad[44, 1] = np.nan
+    with pytest.raises(InputError, match="eye point 44 is not a finite number"):
+        eye_apertures(frame, bad)
+
+
+def test_lid_tracker_needs_dlib68():
+    class Other:
+        scheme_name, n_points = "dlib68_iris", 70
+
+    with pytest.raises(InputError, match="needs dlib's 68 points, not the dlib68_iris"):
+        LidTracker(Other())
+
+
+def test_gaze_tracker_puts_the_lids_under_the_irises():
+    dlib = DlibTracker()
+    tracker = gaze_tracker(dlib, gaze=True, lids=True)
+    assert isinstance(tracker, IrisTracker) and tracker.base.base is dlib
+    assert isinstance(tracker.base, LidTracker)
+    assert isinstance(gaze_tracker(dlib, lids=True), LidTracker)
+    assert gaze_tracker(dlib, lids=False) is dlib
+
+    class Fake:  # not dlib's predictor: its points are its own
+        scheme_name, n_points = "dlib68", 68
+
+    fake = Fake()
+    assert gaze_tracker(fake, lids=True) is fake
+
+
+# ------------------------------------------------------------------ a real clip
+#: man-mouth (a decide clip of benchmarks/lids.py): frames where MediaPipe's face mesh
+#: has both eyes below 0.35 of their median opening (shut), and frames with open eyes.
+MAN_MOUTH_SHUT = (94, 95, 96, 186, 187)
+MAN_MOUTH_OPEN = (0, 40, 120, 200)
+
+
+@pytest.fixture(scope="module")
+def man_mouth():
+    from facedetail.io import open_source
+
+    source = open_source(clip_path("man-mouth"))
+    tracker, out = DlibTracker(), {}
+    for k, frame in zip(
+        ALL := MAN_MOUTH_SHUT + MAN_MOUTH_OPEN, source.read(list(ALL)), strict=True
+    ):
+        tracker.reset()  # each frame on its own, as the measurement in benchmarks/lids.py
+        out[k] = (frame, tracker(frame))
+    return out
+
+
+def test_real_shut_eyes_come_out_shut(man_mouth):
+    open_gaps = np.array([[gap_of(man_mouth[k][1], e) for e in (36, 42)] for k in MAN_MOUTH_OPEN])
+    for k in MAN_MOUTH_SHUT:
+        frame, points = man_mouth[k]
+        out = correct_lids(frame, points)
+        for eye, first in enumerate((36, 42)):
+            shut = gap_of(out, first) / np.median(open_gaps[:, eye])
+            assert shut < 0.2, (k, first, shut)
+            assert gap_of(points, first) / np.median(open_gaps[:, eye]) > 0.35  # dlib's own
+
+
+def test_real_open_eyes_stay_open(man_mouth):
+    for k in MAN_MOUTH_OPEN:
+        frame, points = man_mouth[k]
+        np.testing.assert_array_equal(correct_lids(frame, points), points)
+
+
+def gap_of(points: np.ndarray, first: int) -> float:
+    """Lid gap across the corner line over the eye width, for an eye at any roll."""
+    p = points[first : first + 6]
+    along = (p[3] - p[0]) / np.linalg.norm(p[3] - p[0])
+    across = np.array([-along[1], along[0]])
+    return float(
+        ((p[5] - p[1]) @ across + (p[4] - p[2]) @ across) / 2 / np.linalg.norm(p[3] - p[0])
+    )
