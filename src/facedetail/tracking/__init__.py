@@ -29,12 +29,14 @@ from ..errors import InputError
 from ._dlib import DlibTracker
 from ._iris import IrisTracker
 from ._lids import LidTracker, correct_lids, eye_apertures
+from ._lips import uncross_lips
 from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smooth_track
 
 __all__ = [
     "DEFAULT_SMOOTH",
     "GAZE_DEFAULT",
     "LIDS_DEFAULT",
+    "LIPS_DEFAULT",
     "MAX_SMOOTH",
     "OUTSIDE_TOLERANCE",
     "DlibTracker",
@@ -54,6 +56,7 @@ __all__ = [
     "track_around",
     "track_frames",
     "track_source",
+    "uncross_lips",
     "wants_gaze",
 ]
 
@@ -66,6 +69,11 @@ GAZE_DEFAULT = False
 #: Whether tracking corrects dlib's lids from the image (:func:`correct_lids`) when not told:
 #: off, because on woman-frown it narrows open eyes (``benchmarks/lids.py``).
 LIDS_DEFAULT = False
+#: Whether tracking moves dlib's crossed inner lips together (:func:`uncross_lips`) when not
+#: told (``benchmarks/lips.py``).
+LIPS_DEFAULT = False
+#: The point layouts whose inner lips :func:`uncross_lips` knows.
+_LIP_SCHEMES = ("dlib68", "dlib68_iris")
 #: Frames on each side of a chosen frame that ``track_around`` tracks for stabilization.
 AROUND = 7
 
@@ -152,6 +160,7 @@ def track_frames(
     tracker: Tracker | None = None,
     progress: Progress | None = None,
     smooth: float = 0.0,
+    lips: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Track the landmarks through a sequence of frames.
 
@@ -167,6 +176,10 @@ def track_frames(
     smooth : float
         Strength of the flow-guided smoothing (:func:`smooth_track`); 0 keeps
         the tracker's points as they are.
+    lips : bool, optional
+        Move crossed inner-lip pairs of a ``dlib68`` or ``dlib68_iris`` track
+        together, after the smoothing (:func:`uncross_lips`; default
+        :data:`LIPS_DEFAULT`).
 
     Returns
     -------
@@ -209,6 +222,8 @@ def track_frames(
         finish = getattr(tracker, "finish", None)
         if finish is not None:
             points = finish(points)
+    if (LIPS_DEFAULT if lips is None else lips) and tracker.scheme_name in _LIP_SCHEMES:
+        points = uncross_lips(points)
     return points, found
 
 
@@ -283,6 +298,7 @@ def track_source(
     ahead: int | None = None,
     gaze: bool = False,
     lids: bool | None = None,
+    lips: bool | None = None,
 ):
     """Track every frame of a video or image folder.
 
@@ -306,6 +322,9 @@ def track_source(
     lids : bool, optional
         Correct a :class:`DlibTracker`'s lids from the image (:class:`LidTracker`;
         default :data:`LIDS_DEFAULT`).
+    lips : bool, optional
+        Move crossed inner lips together (:func:`uncross_lips`; default
+        :data:`LIPS_DEFAULT`).
 
     Returns
     -------
@@ -326,7 +345,7 @@ def track_source(
     wrap = progress or no_progress
     with read_ahead(source.iter_frames(), AHEAD if ahead is None else ahead) as decoded:
         frames = wrap(decoded, "track", total=len(source))
-        points, found = track_frames(frames, tracker, smooth=strength)
+        points, found = track_frames(frames, tracker, smooth=strength, lips=lips)
     path = _resolved(source.path)
     return Track(points, found, source.fps, source.size, path, scheme=tracker.scheme_name)
 
@@ -338,12 +357,13 @@ def track_around(
     tracker: Tracker | None = None,
     gaze: bool = False,
     lids: bool | None = None,
+    lips: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Points of one frame, stabilized over the frames around it.
 
     Stabilizing needs the neighbours, so the :data:`AROUND` frames on each side
     are tracked too (just the one frame when ``smooth`` is 0).  ``gaze`` adds
-    the iris centres (:class:`IrisTracker`); ``lids`` as :func:`track_source`.
+    the iris centres (:class:`IrisTracker`); ``lids`` and ``lips`` as :func:`track_source`.
 
     Returns
     -------
@@ -363,7 +383,9 @@ def track_around(
     if not strength:
         lo, hi = index, index + 1
     frames = source.read(list(range(lo, hi)))
-    points, found = track_frames(frames, gaze_tracker(tracker, gaze, lids), smooth=strength)
+    points, found = track_frames(
+        frames, gaze_tracker(tracker, gaze, lids), smooth=strength, lips=lips
+    )
     if not found[index - lo]:
         raise InputError(f"{source.path}: no whole face in frame {index}")
     return points[index - lo], frames[index - lo]
