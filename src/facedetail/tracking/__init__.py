@@ -70,8 +70,11 @@ GAZE_DEFAULT = False
 #: off, because on woman-frown it narrows open eyes (``benchmarks/lids.py``).
 LIDS_DEFAULT = False
 #: Whether tracking moves dlib's crossed inner lips together (:func:`uncross_lips`) when not
-#: told (``benchmarks/lips.py``).
-LIPS_DEFAULT = False
+#: told: on, because a real mouth cannot cross them and the warp mesh turns over there
+#: (``benchmarks/lips.py``: turned-over triangles 485 -> 10 on man-mouth, 196 -> 4 on
+#: woman-eyes, 186 -> 1 on man-pucker, 515 -> 264 on woman-frown), while
+#: ``warp_accuracy.py``'s landmark error stays within 0.01 px on all four clips.
+LIPS_DEFAULT = True
 #: The point layouts whose inner lips :func:`uncross_lips` knows.
 _LIP_SCHEMES = ("dlib68", "dlib68_iris")
 #: Frames on each side of a chosen frame that ``track_around`` tracks for stabilization.
