@@ -28,10 +28,12 @@ removed by a grey opening:
    :data:`LOWER_SHARE` of the way, as in a blink; the corners stay.
 
 The constants were chosen on man-mouth and woman-eyes against MediaPipe's lid
-gap (``benchmarks/lids.py``) and checked on man-pucker (better: correlation with
-MediaPipe 0.86 -> 0.91) and woman-frown, where it narrows some open eyes (her
-dim, soft-focus eyes show weak iris edges): so the correction is off by default
-(:data:`facedetail.tracking.LIDS_DEFAULT`).
+gap (``benchmarks/lids.py``: correlation per eye 0.75/0.71 -> 0.87/0.85 on
+man-mouth, 0.98/0.98 -> 0.99/0.99 on woman-eyes) and checked on man-pucker
+(0.86/0.84 -> 0.89/0.90, shut eyes 0.45 -> 0.12 of open) and woman-frown, where it
+narrows open eyes (her dim, soft eyes show weak iris edges; correlation
+0.94/0.95 -> 0.89/0.92, median opening 0.24 -> 0.10): so the correction is off
+by default (:data:`facedetail.tracking.LIDS_DEFAULT`).
 """
 
 from __future__ import annotations
@@ -215,7 +217,7 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     Where :data:`APERTURE_SCALE` times :func:`eye_apertures` is below dlib's lid
     gap (the mean of the gaps 37-41 and 38-40, or 43-47 and 44-46, across the
     corner line, in eye widths), the four lid points of that eye move towards each
-    other until the gap is that (the upper lid :data:`1 - LOWER_SHARE <LOWER_SHARE>`
+    other until the gap is that (the upper lid ``1 - LOWER_SHARE``
     of the way); the corners and every other point stay.  An eye the image shows
     open as wide as dlib has it, or wider, is left as it is.
 
