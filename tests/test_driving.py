@@ -514,3 +514,10 @@ def test_a_drive_left_midway_stops_its_frame_threads(tmp_path, synth):
     next(frames), next(frames)
     frames.close()
     assert not [t for t in threading.enumerate() if t.name.startswith("frame")]
+
+
+def test_lids_with_a_point_file_drive_is_refused(tmp_path):
+    sm = synthetic_model()
+    path = _write_points(tmp_path / "d.json", sm.points[:2])
+    with pytest.raises(InputError, match="--lids applies to dlib's tracking of a driving video"):
+        load_drive(path, sm.model, lids=True)

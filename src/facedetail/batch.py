@@ -290,8 +290,11 @@ def _settings(job: Job) -> dict:
     if kind in ("build", "evaluate"):
         if args.points and args.smooth is not None:
             raise InputError("--smooth applies to dlib's tracking, not to the points of --points")
-        if args.points and getattr(args, "gaze", None) is not None:
-            raise InputError("--gaze applies to dlib's tracking, not to the points of --points")
+        for option in ("gaze", "lids"):
+            if args.points and getattr(args, option, None) is not None:
+                raise InputError(
+                    f"--{option} applies to dlib's tracking, not to the points of --points"
+                )
         config, choice = build_settings(args)
         settings = {"config": config, "choice": choice}
         if kind == "evaluate":
@@ -614,11 +617,12 @@ def _source_track(spec: _Spec):
         track = align_track(read_track(spec.args.points), source, spec.args.points)
         note = f"{Path(spec.args.points).name} (as given)"
     else:
-        from .tracking import how_tracked, wants_gaze
+        from .tracking import how_tracked, wants_gaze, wants_lids
 
         gaze = wants_gaze(getattr(spec.args, "gaze", None))
-        track = track_source(source, spec.args.smooth, gaze=gaze)
-        note = how_tracked(spec.args.smooth, source.kind, gaze)
+        lids = wants_lids(getattr(spec.args, "lids", None))
+        track = track_source(source, spec.args.smooth, gaze=gaze, lids=lids)
+        note = how_tracked(spec.args.smooth, source.kind, gaze, lids)
     found = track.found
     if not found.any():
         raise InputError(f"{source.path}: no face found in any of its {len(found)} frames")
@@ -679,10 +683,16 @@ def _plan_body(spec: _Spec, *deps) -> _Result:
 
     a = spec.args
     model, synth = _synthesizer(Path(spec.input), spec.settings["synthesis"])
-    from .tracking import gaze_tracker
+    from .tracking import gaze_tracker, wants_lids
 
-    tracker = gaze_tracker(gaze=True) if model.scheme.irises else None  # the model's points
-    drive = load_drive(spec.drive, model, a.retarget, a.driver_neutral, a.smooth, tracker=tracker)
+    asked = getattr(a, "lids", None)
+    lids = None if asked is None else wants_lids(asked)
+    # The model's points: with the irises when it has them (lids corrected inside the iris
+    # tracker, which track_source does not wrap again).
+    tracker = gaze_tracker(gaze=True, lids=lids) if model.scheme.irises else None
+    drive = load_drive(
+        spec.drive, model, a.retarget, a.driver_neutral, a.smooth, tracker=tracker, lids=lids
+    )
     if not drive.found.all():
         warnings.warn(
             f"no whole face in {int((~drive.found).sum())} of {len(drive.found)} frames "

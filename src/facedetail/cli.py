@@ -84,22 +84,32 @@ def _gaze(args) -> bool:
     return wants_gaze(getattr(args, "gaze", None))
 
 
+def _lids(args) -> bool:
+    """Whether --lids asks for the lids from the image (its default when not given)."""
+    from .tracking import wants_lids
+
+    return wants_lids(getattr(args, "lids", None))
+
+
 def _source_track(args, source):
     """Points of every frame of ``source``: from --points, or tracked."""
     from .io import read_track
     from .tracking import align_track, how_tracked, track_source
 
     if getattr(args, "points", None):
-        if args.smooth is not None:
-            raise InputError("--smooth applies to dlib's tracking, not to the points of --points")
-        if getattr(args, "gaze", None) is not None:
-            raise InputError("--gaze applies to dlib's tracking, not to the points of --points")
+        for option in ("smooth", "gaze", "lids"):
+            if getattr(args, option, None) is not None:
+                raise InputError(
+                    f"--{option} applies to dlib's tracking, not to the points of --points"
+                )
         track = align_track(read_track(args.points), source, args.points)
         note = f"{Path(args.points).name} (as given)"
     else:
-        gaze = _gaze(args)
-        track = track_source(source, args.smooth, progress=_progress(args.quiet), gaze=gaze)
-        note = how_tracked(args.smooth, source.kind, gaze)
+        gaze, lids = _gaze(args), _lids(args)
+        track = track_source(
+            source, args.smooth, progress=_progress(args.quiet), gaze=gaze, lids=lids
+        )
+        note = how_tracked(args.smooth, source.kind, gaze, lids)
     return track, note
 
 
@@ -207,6 +217,8 @@ def cmd_synthesize(args) -> int:
         raise InputError("--compare needs --from VIDEO: with --points there is no real frame")
     if args.points and args.smooth is not None:
         raise InputError("--smooth applies to dlib's tracking of --from, not to --points")
+    if args.points and args.lids is not None:
+        raise InputError("--lids applies to dlib's tracking of --from, not to --points")
     model = load_model(args.model)
     real = None
     if args.points:
@@ -214,7 +226,9 @@ def cmd_synthesize(args) -> int:
     else:
         source = open_source(args.source)
         gaze = bool(model.scheme.irises)  # the model's scheme says which points to track
-        points, real = track_around(source, args.frame or 0, args.smooth, gaze=gaze)
+        points, real = track_around(
+            source, args.frame or 0, args.smooth, gaze=gaze, lids=_lids(args)
+        )
         check_point_count(points, model, str(args.source))
     t0 = time.perf_counter()
     image, sel = Synthesizer(model, settings).synthesize(points, args.mode)
@@ -266,7 +280,8 @@ def cmd_animate(args) -> int:
         start=args.start,
         end=args.end,
         # A driving video is tracked with the irises when the model has them.
-        tracker=gaze_tracker(gaze=True) if model.scheme.irises else None,
+        tracker=gaze_tracker(gaze=True, lids=_lids(args)) if model.scheme.irises else None,
+        lids=None if args.lids is None else _lids(args),
     )
     _missing(drive.names, drive.found, args.drive, "interpolated")
     synth = Synthesizer(model, settings)

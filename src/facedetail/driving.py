@@ -434,6 +434,7 @@ def load_drive(
     tracker=None,
     ahead: int | None = None,
     transfer: Transfer = "features",
+    lids: bool | None = None,
 ) -> Drive:
     """Read or track a driving performance and turn it into the actor's target points.
 
@@ -467,6 +468,10 @@ def load_drive(
         When retargeting: :func:`retarget_features` (lids scaled to the actor's
         eyes, closed lids and lips kept closed) or the plain similarity
         transfer :func:`facedetail.animation.retarget` (for comparison).
+    lids : bool, optional
+        For a video: the lids from the image (:func:`facedetail.tracking.correct_lids`;
+        default :data:`facedetail.tracking.LIDS_DEFAULT`).  A driver whose blinks dlib
+        leaves half open then shuts the actor's eyes.
 
     Returns
     -------
@@ -476,8 +481,8 @@ def load_drive(
     ------
     InputError
         For an unreadable drive, a point count other than the model's, no face
-        in any frame, a driver neutral out of range, ``smooth`` with a point
-        file, an unknown pose or transfer, or a frame range outside the drive.
+        in any frame, a driver neutral out of range, ``smooth`` or ``lids`` with a
+        point file, an unknown pose or transfer, or a frame range outside the drive.
 
     Examples
     --------
@@ -496,11 +501,12 @@ def load_drive(
     path = Path(path)
     video = None
     if path.suffix.lower() in POINT_SUFFIXES:
-        if smooth is not None:
-            raise InputError(
-                "--smooth applies to dlib's tracking of a driving video, not to "
-                f"the points of {path.name}"
-            )
+        for option, value in (("smooth", smooth), ("lids", lids)):
+            if value is not None:
+                raise InputError(
+                    f"--{option} applies to dlib's tracking of a driving video, not to "
+                    f"the points of {path.name}"
+                )
         track = read_track(path)
         span = frame_range(len(track.points), start, end, str(path))
         names = [f"row {i}" for i in range(len(track.points))]
@@ -509,7 +515,9 @@ def load_drive(
     else:
         source = open_source(path)
         span = frame_range(len(source), start, end, str(path))
-        track = track_source(source, smooth, tracker=tracker, progress=progress, ahead=ahead)
+        track = track_source(
+            source, smooth, tracker=tracker, progress=progress, ahead=ahead, lids=lids
+        )
         names = source.names
         own = _same_file(source.path, model.source)
         video = source.path

@@ -48,6 +48,18 @@ def _smooth_rows():
     return [("--smooth", text, {"type": float, "metavar": "S"})]
 
 
+def _lids_rows():
+    from .tracking import LIDS_DEFAULT
+
+    text = (
+        "where the eyelids are: dlib (its shape predictor's lids) or image (narrowed to the "
+        "opening the eye's image shows: a blink dlib leaves half open closes; dim, "
+        "low-contrast eyes can come out narrower than they are) "
+        f"(default {'image' if LIDS_DEFAULT else 'dlib'})"
+    )
+    return [("--lids", text, {"choices": ("dlib", "image")})]
+
+
 def _gaze_rows():
     from .tracking import GAZE_DEFAULT
 
@@ -135,6 +147,7 @@ def _build_rows():
             {"metavar": "FILE"},
         ),
         *_smooth_rows(),
+        *_lids_rows(),
         *_gaze_rows(),
         (
             "--prototypes",
@@ -226,6 +239,7 @@ def _animate_rows():
             {"required": True},
         ),
         *_smooth_rows(),
+        *_lids_rows(),
         *_animation_rows(),
         (
             "--retarget",
@@ -269,6 +283,7 @@ def _synthesize_rows():
         ),
         ("--frame", "frame (of --from, or row frame of --points)", {"type": int}),
         *_smooth_rows(),
+        *_lids_rows(),
         (
             "--compare",
             "with --from: put the real frame (pose removed) on the left",
@@ -283,7 +298,7 @@ COMMANDS = {
         "track facial landmarks in a video or image folder",
         "INPUT",
         "track file to write (.npz, .csv or .json)",
-        lambda: _smooth_rows() + _gaze_rows(),
+        lambda: _smooth_rows() + _lids_rows() + _gaze_rows(),
     ),
     "build": (
         "build an actor model from a video or image folder",
@@ -380,7 +395,7 @@ def parser() -> argparse.ArgumentParser:
             c.add_argument("-o", "--output", required=True, help=output)
         _table(c, rows())
         c.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
-        c.set_defaults(points=None, gaze=None)
+        c.set_defaults(points=None, gaze=None, lids=None)
     return p
 
 

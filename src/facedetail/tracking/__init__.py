@@ -58,6 +58,7 @@ __all__ = [
     "track_source",
     "uncross_lips",
     "wants_gaze",
+    "wants_lids",
 ]
 
 #: Largest stabilization strength: at S the detections are averaged over about
@@ -241,15 +242,30 @@ def wants_gaze(asked: str | None) -> bool:
     return GAZE_DEFAULT if asked is None else asked == "on"
 
 
-def how_tracked(smooth: float | None, kind: str, gaze: bool) -> str:
+def wants_lids(asked: str | None) -> bool:
+    """Whether ``--lids`` (``"image"``, ``"dlib"``, or None when not given) asks for
+    :func:`correct_lids`.
+
+    Example
+    -------
+    >>> wants_lids("image"), wants_lids(None) == LIDS_DEFAULT
+    (True, True)
+    """
+    return LIDS_DEFAULT if asked is None else asked == "image"
+
+
+def how_tracked(smooth: float | None, kind: str, gaze: bool, lids: bool = LIDS_DEFAULT) -> str:
     """How :func:`track_source` tracks, in a report's words (the smoothing it resolves to).
 
     Example
     -------
-    >>> how_tracked(None, "video", False)
+    >>> how_tracked(None, "video", False, lids=False)
     'dlib, stabilized along optical flow (--smooth 10)'
-    """
+    >>> how_tracked(None, "video", True, lids=True)
+    'dlib, stabilized along optical flow (--smooth 10), lids from the image (--lids image), with the irises (--gaze on)'
+    """  # noqa: E501
     note = f"dlib, stabilized along optical flow (--smooth {check_smooth(smooth, kind):g})"
+    note += ", lids from the image (--lids image)" if lids else ""
     return note + (", with the irises (--gaze on)" if gaze else "")
 
 
