@@ -16,6 +16,22 @@ def test_collapse_is_exact_for_any_size(shape):
     assert np.abs(rec - image).max() / np.abs(image).max() <= 1e-10
 
 
+
+@pytest.mark.parametrize("shape", [(64, 64), (65, 80), (64, 81), (33, 47)])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_steered_collapse_is_the_band_by_band_definition(shape, dtype):
+    """Arbitrary bands (not a decomposition: the Nyquist lines and every orientation
+    carry their own content), some missing, give the definition's image."""
+    rng = np.random.default_rng(sum(shape))
+    pyr = SteerablePyramid(shape)
+    bands = [rng.normal(size=s).astype(dtype) for s in pyr.band_shapes]
+    tol = 1e-12 if dtype == np.float64 else 1e-5
+    for missing in ((), (1, 6, 13), (0, 1, 2, 3), (16,)):
+        given = [None if f in missing else b for f, b in enumerate(bands)]
+        fast, definition = pyr.collapse(given), pyr._collapse_by_band(given)
+        assert fast.dtype == definition.dtype == dtype
+        assert np.abs(fast - definition).max() <= tol * np.abs(definition).max()
+
 def test_layout_follows_the_thesis():
     pyr = SteerablePyramid((96, 128))
     assert pyr.n_bands == 4 + 3 * 4 + 1

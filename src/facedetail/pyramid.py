@@ -93,6 +93,49 @@ def _pad(spec: np.ndarray, small: tuple[int, int], shape: tuple[int, int]) -> np
     return out * (h * w / (h2 * w2))
 
 
+_STEER = np.array([[np.cos(np.deg2rad(t)), np.sin(np.deg2rad(t))] for t in ORIENTATIONS])
+"""Per orientation, (cos θ_k, sin θ_k): the weights of the steered sums of :meth:`collapse`."""
+
+
+def _add_steered(spec: np.ndarray, bands: list, masks: tuple, ftype: type) -> None:
+    """``spec += Σ_k F(B_k) conj(mask_k)`` of one level's four bands, by two steered sums."""
+    given = [(k, b) for k, b in enumerate(bands) if b is not None]
+    if not given:
+        return
+    for t in range(2):
+        steered = None
+        for k, band in given:
+            c = _STEER[k, t]
+            if abs(c) < 1e-12:
+                continue
+            term = np.asarray(band, dtype=ftype) * ftype(c)
+            if steered is None:
+                steered = term
+            else:
+                steered += term
+        if steered is not None:
+            f = sfft.rfft2(steered)
+            f *= masks[t]
+            spec += f
+
+
+def _add_nyquist(spec: np.ndarray, bands: list, nyquist: tuple, shape, ftype: type) -> None:
+    """H0's Nyquist column and row (even sizes), whose masks are real: 1-D transforms."""
+    column, row = nyquist
+    h, w = shape
+    if column is not None:
+        sign = np.where(np.arange(w) % 2 == 0, 1.0, -1.0).astype(ftype)
+        for band, m in zip(bands, column, strict=True):
+            if band is not None and m.any():
+                spec[:, -1] += sfft.fft(np.asarray(band, dtype=ftype) @ sign) * m
+    if row is not None:
+        sign = np.where(np.arange(h) % 2 == 0, 1.0, -1.0).astype(ftype)
+        stop = -1 if w % 2 == 0 else None
+        for band, m in zip(bands, row, strict=True):
+            if band is not None and m.any():
+                spec[h // 2, :stop] += sfft.rfft(sign @ np.asarray(band, dtype=ftype))[:stop] * m
+
+
 @dataclass(frozen=True)
 class _Level:
     shape: tuple[int, int]
@@ -239,6 +282,17 @@ class SteerablePyramid:
     def collapse(self, bands: list[np.ndarray | None]) -> np.ndarray:
         """Rebuild the image from its bands ("collapse-pyramid").
 
+        The four orientation masks of a level are ``i h(r) cos(θ - θ_k) / √2``
+        (conjugated), and ``cos(θ - θ_k) = cos θ cos θ_k + sin θ sin θ_k``: the
+        sum of the four bands' spectra under their masks is the spectrum of
+        ``Σ_k cos θ_k B_k`` under ``i h cos θ / √2`` plus that of ``Σ_k sin θ_k
+        B_k`` under ``i h sin θ / √2``.  So a level costs two forward transforms
+        of two steered sums instead of four, 10 transforms in all instead of 17
+        (5 instead of 9 at full resolution, where the time goes).  The Nyquist
+        row and column of H0, which carry real unit masks instead, are one 1-D
+        transform each.  :meth:`_collapse_by_band` is the band-by-band
+        definition; the tests hold the two equal.
+
         Parameters
         ----------
         bands : list of ndarray or None
@@ -252,6 +306,32 @@ class SteerablePyramid:
             The image, float64; float32 (computed in single precision) if every
             band given is float32.
         """
+        ftype = self._check_bands(bands)
+        single = ftype == np.float32
+        steered, lo0, nyquist, levels = self._steered(single)
+        lowest = self._lowest_shape
+        low = (
+            sfft.rfft2(np.asarray(bands[-1], dtype=ftype))
+            if bands[-1] is not None
+            else np.zeros((lowest[0], lowest[1] // 2 + 1), np.complex64 if single else complex)
+        )
+        offset = 4 + 4 * self.levels
+        for j in range(self.levels - 1, -1, -1):
+            shape = self._levels[j].shape
+            masks, low_mask = levels[j]
+            small = self._levels[j + 1].shape if j + 1 < self.levels else lowest
+            acc = _pad(low, small, shape)
+            acc *= low_mask
+            offset -= 4
+            _add_steered(acc, bands[offset : offset + 4], masks, ftype)
+            low = acc
+        spec = low * lo0
+        _add_steered(spec, bands[:4], steered, ftype)
+        _add_nyquist(spec, bands[:4], nyquist, self.shape, ftype)
+        return sfft.irfft2(spec, s=self.shape).astype(ftype, copy=False)
+
+    def _check_bands(self, bands: list[np.ndarray | None]) -> type:
+        """The float type of a collapse of ``bands`` (ValueError for a wrong count or shape)."""
         if len(bands) != self.n_bands:
             raise ValueError(f"expected {self.n_bands} bands, got {len(bands)}")
         for name, band, shape in zip(self.band_names, bands, self.band_shapes, strict=True):
@@ -259,7 +339,13 @@ class SteerablePyramid:
                 raise ValueError(f"band {name} has shape {band.shape}, expected {shape}")
         given = [b for b in bands if b is not None]
         single = bool(given) and all(b.dtype == np.float32 for b in given)
-        ftype = np.float32 if single else np.float64
+        return np.float32 if single else np.float64
+
+    def _collapse_by_band(self, bands: list[np.ndarray | None]) -> np.ndarray:
+        """:meth:`collapse` by the definition: every band's spectrum under its own conjugate
+        mask (17 transforms; for the tests)."""
+        ftype = self._check_bands(bands)
+        single = ftype == np.float32
         h0_conj, lo0, levels = self._conj(single)
 
         def spectrum(band: np.ndarray) -> np.ndarray:
@@ -287,6 +373,47 @@ class SteerablePyramid:
             if band is not None:
                 spec += spectrum(band) * m
         return sfft.irfft2(spec, s=self.shape).astype(ftype, copy=False)
+
+    def _steered(self, single: bool):
+        """The steered synthesis masks (cos, sin) of H0 and every level, H0's Nyquist lines'
+        masks, and the low masks, double or single precision (cached)."""
+        key = "_steered32" if single else "_steered64"
+        if not hasattr(self, key):
+            ctype = np.complex64 if single else np.complex128
+            rtype = np.float32 if single else np.float64
+
+            def pair(shape, radial, nyquist):
+                _, angle = _freq_grid(shape)
+                out = []
+                for trig in (np.cos, np.sin):
+                    m = 1j * radial * trig(angle) / np.sqrt(2.0)
+                    if nyquist:
+                        m[:, -1] = 0.0 if shape[1] % 2 == 0 else m[:, -1]
+                        if shape[0] % 2 == 0:
+                            m[shape[0] // 2] = 0.0
+                    out.append(m.astype(ctype))
+                return tuple(out)
+
+            radius, _ = _freq_grid(self.shape)
+            hi0 = _raised_cosine(radius, 0.0)
+            h, w = self.shape
+            conj = [np.conj(m) for m in self._h0_masks]
+            # The Nyquist column (w even) and row (h even, the column's corner excluded).
+            column = [c[:, -1].real.astype(rtype) for c in conj] if w % 2 == 0 else None
+            stop = -1 if w % 2 == 0 else None
+            row = [c[h // 2, :stop].real.astype(rtype) for c in conj] if h % 2 == 0 else None
+            value = (
+                pair(self.shape, hi0, True),
+                self._lo0.astype(rtype),
+                (column, row),
+                [
+                    (pair(lv.shape, _raised_cosine(_freq_grid(lv.shape)[0], -1.0), False),
+                     lv.low_mask.astype(rtype))
+                    for lv in self._levels
+                ],
+            )  # fmt: skip
+            setattr(self, key, value)
+        return getattr(self, key)
 
     def _conj(self, single: bool):
         """Conjugate synthesis masks, double or single precision (cached)."""
