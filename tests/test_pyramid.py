@@ -16,7 +16,6 @@ def test_collapse_is_exact_for_any_size(shape):
     assert np.abs(rec - image).max() / np.abs(image).max() <= 1e-10
 
 
-
 @pytest.mark.parametrize("shape", [(64, 64), (65, 80), (64, 81), (33, 47)])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_steered_collapse_is_the_band_by_band_definition(shape, dtype):
@@ -31,6 +30,7 @@ def test_steered_collapse_is_the_band_by_band_definition(shape, dtype):
         fast, definition = pyr.collapse(given), pyr._collapse_by_band(given)
         assert fast.dtype == definition.dtype == dtype
         assert np.abs(fast - definition).max() <= tol * np.abs(definition).max()
+
 
 def test_layout_follows_the_thesis():
     pyr = SteerablePyramid((96, 128))

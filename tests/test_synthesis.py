@@ -147,6 +147,31 @@ def test_statistics_matching_picks_the_closest_sigma(syn):
                 assert sel.first[f, r, ty, tx] == best
 
 
+@pytest.mark.parametrize("group", ["tile", "level", "band"])
+def test_the_stats_kernel_is_eq_10_11(group):
+    """Tiny exact inputs: the compiled choice is numpy's argmin of the grouped L1 cost."""
+    from facedetail.synthesis import _kernels
+
+    rng = np.random.default_rng(7)
+    n_tiles, n, n_bands, n_regions = 6, 5, 8, 3
+    sigma = rng.random((n_tiles, n, n_bands))
+    w = rng.dirichlet(np.ones(n), size=n_regions)
+    w[1, [0, 2]] = 0.0  # weights of 0 are skipped, not miscounted
+    w[1] /= w[1].sum()
+    groups = {"tile": np.zeros(n_bands), "level": np.arange(n_bands) // 4}.get(
+        group, np.arange(n_bands)
+    ).astype(np.int64)
+    regions = np.repeat(np.arange(n_regions), n_tiles).astype(np.int64)
+    tiles = np.tile(np.arange(n_tiles), n_regions).astype(np.int64)
+    out = np.full((int(groups.max()) + 1, n_regions, n_tiles), -1, np.int32)
+    _kernels._stats_kernel(w, sigma, regions, tiles, groups, out)
+    for r, t in zip(regions, tiles, strict=True):
+        target = w[r] @ sigma[t]  # (bands,)
+        dist = np.abs(target[None] - sigma[t])  # (n, bands)
+        for q in range(out.shape[0]):
+            assert out[q, r, t] == np.argmin(dist[:, groups == q].sum(axis=1))
+
+
 @pytest.mark.parametrize("shape", [(6, 5), (3, 5)])  # (3, 5): a tile row with no pixel
 def test_the_blend_by_tile_rows_is_the_definition(shape):
     from facedetail.synthesis import _masks

@@ -161,27 +161,48 @@ def _weighted_sum_kernel(stack, used, coef, out):  # pragma: no cover - compiled
                 out[y, x] += c * stack[i, y, x]
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma: no cover
-    """Eq 10-11 for every (region, tile) entry; one choice per group of bands."""
+    """Eq 10-11 for every (region, tile) entry; one choice per group of bands.
+
+    Per entry, the target ``Σ_f = Σ_i w_ri σ_if`` (prototypes with weight 0
+    skipped) and every prototype's cost ``Σ_{f in group} |Σ_f - σ_if|``, both
+    read along a tile's contiguous (prototype, band) block, with the two small
+    buffers allocated once, not per entry.  ``fastmath`` lets the sums over
+    the bands vectorize (their order is free; the inputs are finite).  One
+    thread: 6545 entries of man-mouth took 4.1 ms here against 16.6 ms in
+    parallel on the loaded machine (the old per-entry version: 31 and 28 ms).
+    """
     _, n, n_bands = sigma.shape
     n_groups = out.shape[0]
-    for e in numba.prange(regions.shape[0]):
-        target = np.empty(n_bands)
-        cost = np.empty((n_groups, n))
+    target = np.empty(n_bands)
+    cost = np.empty((n_groups, n))
+    for e in range(regions.shape[0]):
         r = regions[e]
         t = tiles[e]
-        for f in range(n_bands):
-            acc = 0.0
-            for i in range(n):
-                acc += weights[r, i] * sigma[t, i, f]
-            target[f] = acc
-        cost[:, :] = 0.0
+        target[:] = 0.0
         for i in range(n):
-            for f in range(n_bands):
-                cost[group_of_band[f], i] += abs(target[f] - sigma[t, i, f])
+            c = weights[r, i]
+            if c != 0.0:
+                for f in range(n_bands):
+                    target[f] += c * sigma[t, i, f]
+        if n_groups == 1:  # the default (one choice per tile): a plain reduction
+            for i in range(n):
+                acc = 0.0
+                for f in range(n_bands):
+                    acc += abs(target[f] - sigma[t, i, f])
+                cost[0, i] = acc
+        else:
+            cost[:, :] = 0.0
+            for i in range(n):
+                for f in range(n_bands):
+                    cost[group_of_band[f], i] += abs(target[f] - sigma[t, i, f])
         for q in range(n_groups):
-            out[q, r, t] = np.argmin(cost[q])
+            best = 0
+            for i in range(1, n):
+                if cost[q, i] < cost[q, best]:
+                    best = i
+            out[q, r, t] = best
 
 
 @numba.njit(cache=True)

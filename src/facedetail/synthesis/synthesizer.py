@@ -911,10 +911,15 @@ class Synthesizer:
         for r in np.flatnonzero(skip):
             y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
         clock.tick("enhanced regions")
-        chroma = (
-            self._chroma(w) if self._settings.colour == "blend" else self._chosen_colour(selection)
-        )
-        out = np.dstack([y, chroma[0], chroma[1]]).astype(np.float32)
+        h, w_ = self._model.canvas_shape
+        out = np.empty((h, w_, 3), np.float32)
+        out[..., 0] = y
+        if self._settings.colour == "blend":
+            out[..., 1:] = self._chroma(w)
+        else:
+            chroma = self._chosen_colour(selection)
+            out[..., 1] = chroma[0]
+            out[..., 2] = chroma[1]
         clock.tick("colour")
         return out
 
@@ -961,12 +966,20 @@ class Synthesizer:
             out.append((band * g).astype(band.dtype))
         return [*out, bands[-1]]
 
-    def _chroma(self, weights: np.ndarray) -> list[np.ndarray]:
+    def _chroma(self, weights: np.ndarray) -> np.ndarray:
+        """Cr, Cb (H, W, 2): every region's blend at half resolution, up-sampled.
+
+        Both channels in one pass by tile rows (:func:`_blend_rows`: the
+        per-pixel weight of every prototype is made once for the two), then one
+        bilinear up-sampling of the two channels together.
+        """
         h, w = self._model.canvas_shape
         chroma = self._arrays.chroma
         grid = self._masks.grids[chroma.shape[2:]]
-        halves = [self._blend(chroma[c], grid, weights) for c in range(2)]
-        return [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
+        every = np.ones(self.n_regions, np.bool_)
+        halves = _blend_rows(chroma, grid, every, weights)  # (2, h/2, w/2)
+        pair = np.ascontiguousarray(halves.transpose(1, 2, 0))
+        return cv2.resize(pair, (w, h), interpolation=cv2.INTER_LINEAR)
 
     def _chosen_colour(self, selection: Selection) -> list[np.ndarray]:
         """``colour="select"``: blended chroma low-pass plus the chosen colour detail."""
