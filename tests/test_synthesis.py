@@ -172,6 +172,28 @@ def test_the_stats_kernel_is_eq_10_11(group):
             assert out[q, r, t] == np.argmin(dist[:, groups == q].sum(axis=1))
 
 
+def test_the_compose_and_paste_kernels_are_their_definitions():
+    from facedetail.alignment import _YCC_TO_RGB
+    from facedetail.synthesis import _kernels
+
+    rng = np.random.default_rng(13)
+    ycc = rng.uniform(-0.2, 1.2, (7, 6, 3)).astype(np.float32)  # some clip
+    alpha = rng.random((7, 6)).astype(np.float32)
+    alpha[0] = 0.0
+    alpha[1] = 1.0
+    neutral = rng.random((7, 6, 3)).astype(np.float32)
+    out = np.empty_like(ycc)
+    _kernels._compose_kernel(ycc, _YCC_TO_RGB, alpha, neutral, out)
+    rgb = np.clip((ycc - [0.0, 0.5, 0.5]) @ _YCC_TO_RGB.T, 0, 1)
+    want = alpha[..., None] * rgb + (1 - alpha[..., None]) * neutral
+    np.testing.assert_allclose(out, want, atol=1e-6)
+    frame = rng.integers(0, 256, (7, 6, 3)).astype(np.uint8)
+    pasted = frame.copy()
+    _kernels._paste_kernel(out, alpha, pasted)
+    want = alpha[..., None] * out * 255 + (1 - alpha[..., None]) * frame
+    assert np.abs(pasted.astype(float) - want).max() <= 0.5 + 1e-3  # rounded to nearest
+
+
 @pytest.mark.parametrize("shape", [(6, 5), (3, 5)])  # (3, 5): a tile row with no pixel
 def test_the_blend_by_tile_rows_is_the_definition(shape):
     from facedetail.synthesis import _masks

@@ -10,7 +10,7 @@ points, so closed lips stay closed.  Keeping the reference's triangulation
 for every target (rather than triangulating each target anew) keeps the mesh,
 and so the map, continuous from one frame to the next.
 
-:func:`piecewise_affine_map` is the compiled kernel;
+:func:`piecewise_affine_map` is one compiled pass;
 :func:`piecewise_affine_map_reference` computes the same map in plain numpy
 (barycentric coordinates of every pixel in every triangle).  The tests hold
 the two equal, and equal to scikit-image's
@@ -93,50 +93,65 @@ def mesh(reference: np.ndarray, shape: tuple[int, int]) -> Mesh:
     return Mesh(shape, ring, np.ascontiguousarray(tri.simplices, dtype=np.int64))
 
 
-def _affine(dst: np.ndarray, src: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Per triangle, ``coef`` with ``[x, y, 1] @ coef[t] = source (x, y)`` (0 if degenerate)."""
-    d = np.concatenate([dst[triangles], np.ones((len(triangles), 3, 1))], axis=2)
-    det = np.linalg.det(d)
-    good = np.abs(det) > _DEGENERATE
-    coef = np.zeros((len(triangles), 3, 2))
-    coef[good] = np.linalg.solve(d[good], src[triangles[good]])
-    return coef, good
-
-
 @numba.njit(cache=True)
-def _raster_kernel(dst, triangles, coef, good, out):  # pragma: no cover - compiled
+def _map_kernel(dst, src, triangles, out):  # pragma: no cover - compiled
     """Every pixel inside a (non-degenerate) target triangle: its affine source position.
 
-    Per triangle and row, the span of pixels inside is found from the three
-    edge functions (linear in x), so each pixel is visited once per triangle
-    whose span holds it, not once per bounding box.
+    One compiled pass: per triangle, the barycentric coordinates as linear
+    functions ``λ_k(x, y) = a_k x + b_k y + c_k`` of the pixel (edge functions
+    over twice the signed area), hence the affine coefficients of the source
+    position; per row, the span of pixels inside is found from the three
+    ``λ_k >= 0`` (linear in x), so each pixel is visited once per triangle whose
+    span holds it, not once per bounding box.  Triangles go in order, so where
+    target triangles fold over one another the later one wins.
     """
     h, w, _ = out.shape
     for t in range(triangles.shape[0]):
-        if not good[t]:
-            continue
-        xs = dst[triangles[t], 0]
-        ys = dst[triangles[t], 1]
+        v0, v1, v2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+        xs = (dst[v0, 0], dst[v1, 0], dst[v2, 0])
+        ys = (dst[v0, 1], dst[v1, 1], dst[v2, 1])
         area = (xs[1] - xs[0]) * (ys[2] - ys[0]) - (xs[2] - xs[0]) * (ys[1] - ys[0])
-        y0 = max(int(np.ceil(ys.min())), 0)
-        y1 = min(int(np.floor(ys.max())), h - 1)
+        if abs(area) <= _DEGENERATE:
+            continue
+        # λ_k = a_k x + b_k y + c_k (edge k, opposite vertex k), and the source's
+        # x_src = cxx x + cxy y + cx1 (and y_src) as Σ_k λ_k src_k.
+        cxx = cxy = cx1 = cyx = cyy = cy1 = 0.0
+        a_ = np.empty(3)
+        b_ = np.empty(3)
+        c_ = np.empty(3)
+        for k in range(3):
+            i, j = (k + 1) % 3, (k + 2) % 3
+            a_[k] = (ys[i] - ys[j]) / area
+            b_[k] = (xs[j] - xs[i]) / area
+            c_[k] = (xs[i] * ys[j] - xs[j] * ys[i]) / area
+            sx = src[triangles[t, k], 0]
+            sy = src[triangles[t, k], 1]
+            cxx += a_[k] * sx
+            cxy += b_[k] * sx
+            cx1 += c_[k] * sx
+            cyx += a_[k] * sy
+            cyy += b_[k] * sy
+            cy1 += c_[k] * sy
+        y0 = max(int(np.ceil(min(ys[0], ys[1], ys[2]))), 0)
+        y1 = min(int(np.floor(max(ys[0], ys[1], ys[2]))), h - 1)
+        x_lo = max(int(np.ceil(min(xs[0], xs[1], xs[2]))), 0)
+        x_hi = min(int(np.floor(max(xs[0], xs[1], xs[2]))), w - 1)
         for y in range(y0, y1 + 1):
-            lo = max(int(np.ceil(xs.min())), 0)
-            hi = min(int(np.floor(xs.max())), w - 1)
-            # Edge k (opposite vertex k) is e_k(x) = a_k * x + b_k >= 0 inside (area > 0).
-            for k in range(3):
-                i, j = (k + 1) % 3, (k + 2) % 3
-                a = -(ys[j] - ys[i]) / area
-                b = ((xs[j] - xs[i]) * (y - ys[i]) + (ys[j] - ys[i]) * xs[i]) / area - _EDGE
+            lo, hi = x_lo, x_hi
+            for k in range(3):  # a_k x + (b_k y + c_k - edge) >= 0
+                a = a_[k]
+                b = b_[k] * y + c_[k] - _EDGE
                 if a > 0.0:
                     lo = max(lo, int(np.ceil(-b / a)))
                 elif a < 0.0:
                     hi = min(hi, int(np.floor(-b / a)))
                 elif b < 0.0:
                     hi = -1
+            bx = cxy * y + cx1
+            by = cyy * y + cy1
             for x in range(lo, hi + 1):
-                out[y, x, 0] = x * coef[t, 0, 0] + y * coef[t, 1, 0] + coef[t, 2, 0]
-                out[y, x, 1] = x * coef[t, 0, 1] + y * coef[t, 1, 1] + coef[t, 2, 1]
+                out[y, x, 0] = cxx * x + bx
+                out[y, x, 1] = cyx * x + by
 
 
 def _check(m: Mesh, dst_points: np.ndarray, src_points: np.ndarray):
@@ -185,9 +200,8 @@ def piecewise_affine_map(m: Mesh, dst_points: np.ndarray, src_points: np.ndarray
     [15.0, 12.0]
     """
     dst, src = _check(m, dst_points, src_points)
-    coef, good = _affine(dst, src, m.triangles)
     out = m.identity.copy()
-    _raster_kernel(dst, m.triangles, coef, good, out)
+    _map_kernel(dst, src, m.triangles, out)
     return out
 
 

@@ -205,31 +205,43 @@ def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma
             out[q, r, t] = best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - compiled
-    """out = alpha * rgb(ycc) + (1 - alpha) * neutral, clipped to 0..1."""
+    """out = alpha * rgb(ycc) + (1 - alpha) * neutral, clipped to 0..1.
+
+    The matrix is read into locals once: read in the loop, every store to
+    ``out`` (which might alias it, as far as the compiler knows) reloads it.
+    """
     h, w, _ = ycc.shape
-    for y in numba.prange(h):
+    m00, m01, m02 = matrix[0, 0], matrix[0, 1], matrix[0, 2]
+    m10, m11, m12 = matrix[1, 0], matrix[1, 1], matrix[1, 2]
+    m20, m21, m22 = matrix[2, 0], matrix[2, 1], matrix[2, 2]
+    for y in range(h):
         for x in range(w):
             a = alpha[y, x]
+            b = 1.0 - a
             l0 = ycc[y, x, 0]
             l1 = ycc[y, x, 1] - 0.5
             l2 = ycc[y, x, 2] - 0.5
-            for c in range(3):
-                v = matrix[c, 0] * l0 + matrix[c, 1] * l1 + matrix[c, 2] * l2
-                v = min(max(v, 0.0), 1.0)
-                out[y, x, c] = a * v + (1.0 - a) * neutral[y, x, c]
+            r = min(max(m00 * l0 + m01 * l1 + m02 * l2, 0.0), 1.0)
+            g = min(max(m10 * l0 + m11 * l1 + m12 * l2, 0.0), 1.0)
+            u = min(max(m20 * l0 + m21 * l1 + m22 * l2, 0.0), 1.0)
+            out[y, x, 0] = a * r + b * neutral[y, x, 0]
+            out[y, x, 1] = a * g + b * neutral[y, x, 1]
+            out[y, x, 2] = a * u + b * neutral[y, x, 2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _paste_kernel(box, alpha, frame):  # pragma: no cover - compiled
     """frame = alpha * box + (1 - alpha) * frame, in place, uint8."""
     h, w, _ = box.shape
-    for y in numba.prange(h):
+    for y in range(h):
         for x in range(w):
             a = alpha[y, x]
+            s = a * 255.0
+            b = 1.0 - a
             for c in range(3):
-                v = a * box[y, x, c] * 255.0 + (1.0 - a) * frame[y, x, c] + 0.5
+                v = s * box[y, x, c] + b * frame[y, x, c] + 0.5
                 frame[y, x, c] = np.uint8(min(max(v, 0.0), 255.0))
 
 

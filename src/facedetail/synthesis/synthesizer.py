@@ -79,6 +79,7 @@ prototypes apart no better than noise: eq 12 does not use it."""
 _MIN_POINTS_FLOOR = 4  # a region's fewest points for eq 12, however few the prototypes
 _FACE_FEATHER = 0.012  # blur of the face mask's edge, as a fraction of the canvas's larger side
 _PASTE_RAMP = 0.02  # width of the pasted box's fade-in, as a fraction of its smaller side
+_SUMS_MB = 2.0  # the cached sums of enhanced regions: 4 canvases of 432x300 float32
 _SIGMA_FLOOR = 1e-9  # a tile's blended σ below this is taken as this (no division by 0)
 
 
@@ -324,12 +325,14 @@ class _Clock:
 class _EnhanceCache:
     """Least-recently-used images of (region, prototype), shared by threads under a lock."""
 
-    def __init__(self, limit_mb: float) -> None:
+    def __init__(self, limit_mb: float, sums: bool = True) -> None:
         self.limit_bytes = limit_mb * 1e6
         self._lock = threading.Lock()
-        self._items: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._items: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        # Sums of this cache's images (:meth:`Synthesizer._enhanced_sum`): a few canvases.
+        self.sums = _EnhanceCache(_SUMS_MB, sums=False) if sums else None
 
-    def get(self, key: tuple[int, int], make: Callable[[], np.ndarray]) -> np.ndarray:
+    def get(self, key: tuple, make: Callable[[], np.ndarray]) -> np.ndarray:
         with self._lock:
             if key in self._items:
                 self._items.move_to_end(key)
@@ -554,7 +557,16 @@ class Synthesizer:
     True
     """
 
-    __slots__ = ("_arrays", "_cache", "_eq12", "_masks", "_model", "_point_sets", "_settings")
+    __slots__ = (
+        "_arrays",
+        "_cache",
+        "_eq12",
+        "_masks",
+        "_model",
+        "_point_sets",
+        "_settings",
+        "_sums",
+    )
 
     def __init__(
         self, model: ActorModel, settings: SynthesisSettings | None = None, **changes
@@ -575,6 +587,8 @@ class Synthesizer:
         self._arrays = arrays
         self._masks = masks or _MaskArrays(model, arrays, settings.feather)
         self._cache = cache or _EnhanceCache(settings.cache_mb)
+        # The last few sums of enhanced regions (a few canvases; the sums of its images).
+        self._sums = self._cache.sums
         self._point_sets = _region_points(model, self.min_points)
         # Eq 12's target-independent half (centred matrices, Gram matrices), once per model.
         self._eq12 = {
@@ -806,6 +820,24 @@ class Synthesizer:
 
         return self._cache.get((region, proto), make)
 
+    def _enhanced_sum(self, regions: np.ndarray, protos: np.ndarray) -> np.ndarray:
+        """``Σ_r`` :meth:`_enhanced` ``(r, p_r)``, summed in region order, itself cached.
+
+        Consecutive frames of an animation mostly keep every region's prototype,
+        and then the sum of 24 full-canvas images (1.1 ms on man-mouth) is one
+        look-up; the order of the sum is fixed, so a cached sum equals a new one
+        bit for bit, whichever thread made it.
+        """
+        key = (tuple(regions.tolist()), tuple(protos.tolist()))
+
+        def make() -> np.ndarray:
+            total = self._enhanced(int(regions[0]), int(protos[0])).copy()
+            for r, p in zip(regions[1:], protos[1:], strict=True):
+                total += self._enhanced(int(r), int(p))
+            return total
+
+        return self._sums.get(key, make)
+
     def _high_bands(self, selection: Selection, skip: np.ndarray, bands: list) -> None:
         """Fill ``bands`` with the selected high bands of every region not in ``skip``."""
         for shape, members in self._arrays.bands_by_shape.items():
@@ -908,8 +940,9 @@ class Synthesizer:
             clock.tick("matched gain")
         y = pyr.collapse(bands)
         clock.tick("collapse")
-        for r in np.flatnonzero(skip):
-            y += self._enhanced(int(r), int(selection.first[0, r, 0, 0]))
+        static_regions = np.flatnonzero(skip)
+        if static_regions.size:
+            y += self._enhanced_sum(static_regions, selection.first[0, static_regions, 0, 0])
         clock.tick("enhanced regions")
         h, w_ = self._model.canvas_shape
         out = np.empty((h, w_, 3), np.float32)
