@@ -212,6 +212,8 @@ def test_the_blend_by_tile_rows_is_the_definition(shape):
         for r in np.flatnonzero(blend):
             ref[b] += grid_.dense[r] * np.tensordot(w[r], stacks[b], axes=1)
     np.testing.assert_allclose(_blend_rows(stacks, grid_, blend, w), ref, rtol=1e-5, atol=1e-6)
+    serial = _blend_rows(stacks, grid_, blend, w, parallel=False)
+    np.testing.assert_array_equal(serial, _blend_rows(stacks, grid_, blend, w))
 
 
 def test_the_serial_blend_kernel_is_the_parallel_one():

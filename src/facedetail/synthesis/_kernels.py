@@ -32,6 +32,9 @@ def _gather_bands_kernel(
     """
     n_bands = stacks.shape[0]
     k_max, h, w = index.shape
+    one_group = True
+    for b in range(n_bands):
+        one_group = one_group and groups[b] == groups[0]
     for y in numba.prange(h):
         ty = tile_row[y]
         for x in range(w):
@@ -44,6 +47,20 @@ def _gather_bands_kernel(
                     break
                 r = index[j, y, x]
                 if skip[r]:
+                    continue
+                if one_group:  # one choice for every band (the default): looked up once
+                    q = groups[0]
+                    p = first[q, r, ty, tx]
+                    a = fade[q, r, ty, tx]
+                    if a > 0.0:
+                        p2 = second[q, r, ty, tx]
+                        wa = wgt * (1.0 - a)
+                        wb = wgt * a
+                        for b in range(n_bands):
+                            out[b, y, x] += wa * stacks[b, p, y, x] + wb * stacks[b, p2, y, x]
+                    else:
+                        for b in range(n_bands):
+                            out[b, y, x] += wgt * stacks[b, p, y, x]
                     continue
                 for b in range(n_bands):
                     q = groups[b]
@@ -140,6 +157,11 @@ def _blend_rows_kernel(
                 for y in range(y0, y1):
                     for x in range(width):
                         out[b, y, x] += coef[i, y - y0, x] * stacks[b, i, y, x]
+
+
+_blend_rows_kernel_serial = numba.njit(cache=True)(_blend_rows_kernel.py_func)
+"""The same blend by tile rows on one thread (for the half-resolution colour: 2.4 ms here
+on one thread against 1.2 ms on two when the machine is quiet, and 18 ms when it is not)."""
 
 
 @numba.njit(cache=True)

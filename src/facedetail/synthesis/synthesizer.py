@@ -492,15 +492,20 @@ def _region_points(model: ActorModel, min_points: int) -> list[np.ndarray]:
 
 
 def _blend_rows(
-    stacks: np.ndarray, grid: _BandGrid, blend: np.ndarray, weights: np.ndarray
+    stacks: np.ndarray,
+    grid: _BandGrid,
+    blend: np.ndarray,
+    weights: np.ndarray,
+    parallel: bool = True,
 ) -> np.ndarray:
     """``Σ_r mask_r · Σ_i w_ri band_i`` of every band of ``stacks`` (B, n, h, w), over the
-    regions that ``blend`` (:func:`_kernels._blend_rows_kernel`)."""
+    regions that ``blend`` (:func:`_kernels._blend_rows_kernel`, or its one-thread twin)."""
     nonzero = weights != 0
     coef_ptr = np.zeros(len(weights) + 1, np.int64)
     np.cumsum(nonzero.sum(axis=1), out=coef_ptr[1:])
     out = np.empty((stacks.shape[0], *stacks.shape[2:]), np.float32)
-    _kernels._blend_rows_kernel(
+    kernel = _kernels._blend_rows_kernel if parallel else _kernels._blend_rows_kernel_serial
+    kernel(
         stacks,
         grid.dense,
         grid.row_lo,
@@ -1003,14 +1008,15 @@ class Synthesizer:
         """Cr, Cb (H, W, 2): every region's blend at half resolution, up-sampled.
 
         Both channels in one pass by tile rows (:func:`_blend_rows`: the
-        per-pixel weight of every prototype is made once for the two), then one
-        bilinear up-sampling of the two channels together.
+        per-pixel weight of every prototype is made once for the two), on one
+        thread (a short pass: see :mod:`._kernels`), then one bilinear
+        up-sampling of the two channels together.
         """
         h, w = self._model.canvas_shape
         chroma = self._arrays.chroma
         grid = self._masks.grids[chroma.shape[2:]]
         every = np.ones(self.n_regions, np.bool_)
-        halves = _blend_rows(chroma, grid, every, weights)  # (2, h/2, w/2)
+        halves = _blend_rows(chroma, grid, every, weights, parallel=False)  # (2, h/2, w/2)
         pair = np.ascontiguousarray(halves.transpose(1, 2, 0))
         return cv2.resize(pair, (w, h), interpolation=cv2.INTER_LINEAR)
 
