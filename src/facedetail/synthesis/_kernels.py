@@ -6,11 +6,13 @@ choice per (region, tile), the colour composition and the paste.  The plain
 numpy definition of the gather and blend is in :mod:`._reference`; the tests
 hold them equal.
 
-The short per-pixel passes (compose, paste, the blends of the low band and the
-colour: well under a millisecond each) run on one thread: a parallel launch
-waits for every worker at its barrier, which on a loaded machine costs
-~20 ms a launch (measured), far more than the pass.  The long passes (the
-high-band gather and blend) stay parallel.
+The per-pixel passes (compose, paste, the blends of the low band and the
+colour, the high-band gather, eq 10-11's choice) run on one thread: a parallel
+launch waits for every worker at its barrier, which on a loaded machine costs
+~20 ms a launch (measured), far more than the pass, and ``animate`` runs its
+decoding, tracking and encoding beside synthesis.  The blend of the
+full-resolution high bands (``matched``, ``regional_blend``), which reads every
+prototype's bands and is bound by memory, stays parallel.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 __all__: list[str] = []
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True)
 def _gather_bands_kernel(
     stacks, groups, index, weight, tile_row, tile_col, first, second, fade, skip, out
 ):  # pragma: no cover - compiled
@@ -29,13 +31,17 @@ def _gather_bands_kernel(
 
     For every pixel, the regions covering it (``index``, ``weight``) each give
     the value of the prototype their selection names for the pixel's tile.
+    One thread: with the choice looked up once per region and pixel, the 8
+    full-resolution bands of man-mouth's ``stats`` took 5.5 ms here on one
+    thread against 12.8 ms on two with the machine loaded (the version before,
+    parallel: 17 ms), and ``animate``'s other stages use the second core.
     """
     n_bands = stacks.shape[0]
     k_max, h, w = index.shape
     one_group = True
     for b in range(n_bands):
         one_group = one_group and groups[b] == groups[0]
-    for y in numba.prange(h):
+    for y in range(h):
         ty = tile_row[y]
         for x in range(w):
             tx = tile_col[x]
