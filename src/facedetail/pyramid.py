@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy import fft as sfft
 
@@ -97,10 +98,32 @@ _STEER = np.array([[np.cos(np.deg2rad(t)), np.sin(np.deg2rad(t))] for t in ORIEN
 """Per orientation, (cos θ_k, sin θ_k): the weights of the steered sums of :meth:`collapse`."""
 
 
+@numba.njit(cache=True)
+def _steer_kernel(b0, b1, b2, b3, weights, cos_sum, sin_sum):  # pragma: no cover - compiled
+    """Both steered sums of four bands in one pass (numpy makes a temporary per term)."""
+    c0, c1, c2, c3 = weights[0, 0], weights[1, 0], weights[2, 0], weights[3, 0]
+    s0, s1, s2, s3 = weights[0, 1], weights[1, 1], weights[2, 1], weights[3, 1]
+    h, w = b0.shape
+    for y in range(h):
+        for x in range(w):
+            v0, v1, v2, v3 = b0[y, x], b1[y, x], b2[y, x], b3[y, x]
+            cos_sum[y, x] = c0 * v0 + c1 * v1 + c2 * v2 + c3 * v3
+            sin_sum[y, x] = s0 * v0 + s1 * v1 + s2 * v2 + s3 * v3
+
+
 def _add_steered(spec: np.ndarray, bands: list, masks: tuple, ftype: type) -> None:
     """``spec += Σ_k F(B_k) conj(mask_k)`` of one level's four bands, by two steered sums."""
     given = [(k, b) for k, b in enumerate(bands) if b is not None]
     if not given:
+        return
+    if len(given) == 4:
+        arrays = [np.ascontiguousarray(b, dtype=ftype) for b in bands]
+        sums = np.empty((2, *arrays[0].shape), ftype)
+        _steer_kernel(*arrays, _STEER.astype(ftype), sums[0], sums[1])
+        for t in range(2):
+            f = sfft.rfft2(sums[t])
+            f *= masks[t]
+            spec += f
         return
     for t in range(2):
         steered = None

@@ -871,6 +871,11 @@ class Synthesizer:
         (``blend``, ``matched``); regions in ``skip`` add nothing.
         """
         blend = np.array([m in ("blend", "matched") for m in selection.modes])
+        weights = selection.weights.astype(np.float64)
+        if (skip | blend).all():  # nothing to gather: no pass of zeros to add the blend to
+            if blend.any():
+                return _blend_rows(stacks, grid, blend, weights)
+            return np.zeros((stacks.shape[0], *stacks.shape[2:]), np.float32)
         out = np.empty((stacks.shape[0], *stacks.shape[2:]), np.float32)
         _kernels._gather_bands_kernel(
             stacks,
@@ -886,7 +891,7 @@ class Synthesizer:
             out,
         )
         if blend.any():
-            out += _blend_rows(stacks, grid, blend, selection.weights.astype(np.float64))
+            out += _blend_rows(stacks, grid, blend, weights)
         return out
 
     def _blend(self, stack: np.ndarray, grid: _BandGrid, weights: np.ndarray) -> np.ndarray:
