@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/realtime.py [--clip man-mouth] [--frames 60] [--work DIR] [--skip-cli]
+                                  [--quick]
 
 Builds (once, into ``--work``) a 480² model of the clip with 22 and with 44
 prototypes and a 1024² one from the clip up-scaled, then measures on this
@@ -24,6 +25,9 @@ machine, one after the other in one process:
   process), and ``facedetail animate``
   end to end from a track and from the video (H.264 encoding included;
   tracking included for the video).
+
+``--quick`` stops after the 480² per-stage table of the 22-prototype model
+(no goals): enough to see what one change to the per-frame path buys.
 
 Prints one JSON object: ``goals`` (each goal, its measured value and whether
 it is met) and the raw tables.  On a shared machine read ratios within one
@@ -151,6 +155,11 @@ def main() -> None:
     p.add_argument("--work", default=None, help="folder for the models (kept; reused)")
     p.add_argument("--skip-cli", action="store_true", help="no subprocess rows")
     p.add_argument(
+        "--quick",
+        action="store_true",
+        help="only the 480² tables of the 22-prototype model (per-stage ms; no goals)",
+    )
+    p.add_argument(
         "--data", default=os.environ.get("FACEDETAIL_DATA", str(REPO.parent / "shared" / "data"))
     )
     args = p.parse_args()
@@ -189,6 +198,9 @@ def main() -> None:
         "construction_s": round(construction, 3),
     }
     res["480"] = {m: _time_mode(synth, points, idx, m) for m in MODES}
+    if args.quick:  # a change's effect on the per-frame stages, in a minute
+        print(json.dumps(res, indent=1))
+        return
     res["480_coarse"] = time_modes(synth, points, idx)
     exact = synth.replace(warp_step=1)
     res["480_exact_warp"] = {m: _time_mode(exact, points, idx, m) for m in ("enhance", "blend")}
