@@ -956,10 +956,10 @@ class Synthesizer:
         clock.tick("enhanced regions")
         h, w_ = self._model.canvas_shape
         out = np.empty((h, w_, 3), np.float32)
-        out[..., 0] = y
         if self._settings.colour == "blend":
-            out[..., 1:] = self._chroma(w)
+            _kernels._ycc_kernel(y, self._chroma(w), out)
         else:
+            out[..., 0] = y
             chroma = self._chosen_colour(selection)
             out[..., 1] = chroma[0]
             out[..., 2] = chroma[1]
@@ -975,11 +975,10 @@ class Synthesizer:
         out = np.empty((h, w, 3), np.float32)
         y = np.empty((h, w), np.float32)
         _kernels._weighted_sum_kernel(a.luma, used, c, y)
-        out[..., 0] = y
-        half = np.empty(a.chroma.shape[2:], np.float32)
+        halves = np.empty((2, *a.chroma.shape[2:]), np.float32)
         for k in range(2):
-            _kernels._weighted_sum_kernel(a.chroma[k], used, c, half)
-            out[..., k + 1] = cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR)
+            _kernels._weighted_sum_kernel(a.chroma[k], used, c, halves[k])
+        _kernels._ycc_kernel(y, halves, out)
         return out
 
     def match_sigma(self, bands: list, selection: Selection) -> list:
@@ -1010,20 +1009,17 @@ class Synthesizer:
         return [*out, bands[-1]]
 
     def _chroma(self, weights: np.ndarray) -> np.ndarray:
-        """Cr, Cb (H, W, 2): every region's blend at half resolution, up-sampled.
+        """Cr, Cb (2, h, w): every region's blend at half resolution.
 
         Both channels in one pass by tile rows (:func:`_blend_rows`: the
         per-pixel weight of every prototype is made once for the two), on one
-        thread (a short pass: see :mod:`._kernels`), then one bilinear
-        up-sampling of the two channels together.
+        thread (a short pass: see :mod:`._kernels`); :func:`_kernels._ycc_kernel`
+        up-samples them into the canvas.
         """
-        h, w = self._model.canvas_shape
         chroma = self._arrays.chroma
         grid = self._masks.grids[chroma.shape[2:]]
         every = np.ones(self.n_regions, np.bool_)
-        halves = _blend_rows(chroma, grid, every, weights, parallel=False)  # (2, h/2, w/2)
-        pair = np.ascontiguousarray(halves.transpose(1, 2, 0))
-        return cv2.resize(pair, (w, h), interpolation=cv2.INTER_LINEAR)
+        return _blend_rows(chroma, grid, every, weights, parallel=False)
 
     def _chosen_colour(self, selection: Selection) -> list[np.ndarray]:
         """``colour="select"``: blended chroma low-pass plus the chosen colour detail."""
