@@ -17,6 +17,8 @@ prototype's bands and is bound by memory, stays parallel.
 
 from __future__ import annotations
 
+import types
+
 import numba
 import numpy as np
 
@@ -98,7 +100,25 @@ def _blend_kernel(stack, index, weight, region_weights, skip, out):  # pragma: n
             out[y, x] = acc
 
 
-_blend_kernel_serial = numba.njit(cache=True)(_blend_kernel.py_func)
+def _one_thread(kernel, name: str):
+    """``kernel`` compiled for one thread, under its own name.
+
+    Numba's on-disk cache names a function's entries by its name and line, not by
+    its options: ``njit(cache=True)(kernel.py_func)`` shares the parallel kernel's
+    cache file, and whichever was compiled first is what both load.  The
+    "serial" low-band blend loaded the parallel one and cost 8 ms a call on the
+    loaded machine instead of 0.08 ms (measured).  A copy of the function named
+    ``name`` gets its own cache file.
+    """
+    fn = kernel.py_func
+    code = fn.__code__.replace(co_name=name, co_qualname=name)
+    twin = types.FunctionType(code, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = name
+    twin.__doc__ = fn.__doc__
+    return numba.njit(cache=True)(twin)
+
+
+_blend_kernel_serial = _one_thread(_blend_kernel, "_blend_kernel_serial")
 """The same blend on one thread (for the small low band and colour)."""
 
 
@@ -165,7 +185,7 @@ def _blend_rows_kernel(
                         out[b, y, x] += coef[i, y - y0, x] * stacks[b, i, y, x]
 
 
-_blend_rows_kernel_serial = numba.njit(cache=True)(_blend_rows_kernel.py_func)
+_blend_rows_kernel_serial = _one_thread(_blend_rows_kernel, "_blend_rows_kernel_serial")
 """The same blend by tile rows on one thread (for the half-resolution colour: 2.4 ms here
 on one thread against 1.2 ms on two when the machine is quiet, and 18 ms when it is not)."""
 
