@@ -6,13 +6,12 @@ choice per (region, tile), the colour composition and the paste.  The plain
 numpy definition of the gather and blend is in :mod:`._reference`; the tests
 hold them equal.
 
-The per-pixel passes (compose, paste, the blends of the low band and the
-colour, the high-band gather, eq 10-11's choice) run on one thread: a parallel
+The short passes (compose, paste, the blends of the low band and the colour,
+eq 10-11's choice: a few milliseconds at most) run on one thread: a parallel
 launch waits for every worker at its barrier, which on a loaded machine costs
-~20 ms a launch (measured), far more than the pass, and ``animate`` runs its
-decoding, tracking and encoding beside synthesis.  The blend of the
-full-resolution high bands (``matched``, ``regional_blend``), which reads every
-prototype's bands and is bound by memory, stays parallel.
+4-20 ms a launch (measured), more than the pass.  The long passes (the
+high-band gather and the blend of the full-resolution high bands) stay
+parallel.
 """
 
 from __future__ import annotations
@@ -25,7 +24,7 @@ import numpy as np
 __all__: list[str] = []
 
 
-@numba.njit(cache=True)
+@numba.njit(parallel=True, cache=True)
 def _gather_bands_kernel(
     stacks, groups, index, weight, tile_row, tile_col, first, second, fade, skip, out
 ):  # pragma: no cover - compiled
@@ -33,17 +32,17 @@ def _gather_bands_kernel(
 
     For every pixel, the regions covering it (``index``, ``weight``) each give
     the value of the prototype their selection names for the pixel's tile.
-    One thread: with the choice looked up once per region and pixel, the 8
-    full-resolution bands of man-mouth's ``stats`` took 5.5 ms here on one
-    thread against 12.8 ms on two with the machine loaded (the version before,
-    parallel: 17 ms), and ``animate``'s other stages use the second core.
+    With the choice looked up once per region and pixel (one group, the
+    default), the 8 full-resolution bands of man-mouth's ``stats`` took 1.9 ms
+    on two threads and 4.7 ms on one at load 1.5 (the version before: 4.3 ms on
+    two); at load 6 it was the other way round, 12.8 ms on two and 5.5 on one.
     """
     n_bands = stacks.shape[0]
     k_max, h, w = index.shape
     one_group = True
     for b in range(n_bands):
         one_group = one_group and groups[b] == groups[0]
-    for y in range(h):
+    for y in numba.prange(h):
         ty = tile_row[y]
         for x in range(w):
             tx = tile_col[x]
