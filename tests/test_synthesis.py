@@ -194,24 +194,6 @@ def test_the_compose_and_paste_kernels_are_their_definitions():
     assert np.abs(pasted.astype(float) - want).max() <= 0.5 + 1e-3  # rounded to nearest
 
 
-@pytest.mark.parametrize("shape", [(12, 10), (13, 9), (7, 5)])  # odd sizes: scale not 1/2
-def test_the_ycc_kernel_upsamples_as_cv2_resize(shape):
-    import cv2
-
-    from facedetail.synthesis import _kernels
-
-    rng = np.random.default_rng(17)
-    h, w = shape
-    halves = rng.random((2, (h + 1) // 2, (w + 1) // 2)).astype(np.float32)
-    y = rng.random(shape).astype(np.float32)
-    out = np.empty((h, w, 3), np.float32)
-    _kernels._ycc_kernel(y, halves, out)
-    np.testing.assert_array_equal(out[..., 0], y)
-    for c in range(2):
-        want = cv2.resize(halves[c], (w, h), interpolation=cv2.INTER_LINEAR)
-        np.testing.assert_allclose(out[..., c + 1], want, atol=1e-5)
-
-
 @pytest.mark.parametrize("shape", [(6, 5), (3, 5)])  # (3, 5): a tile row with no pixel
 def test_the_blend_by_tile_rows_is_the_definition(shape):
     from facedetail.synthesis import _masks

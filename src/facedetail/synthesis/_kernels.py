@@ -252,55 +252,6 @@ def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma
             out[q, r, t] = best
 
 
-@numba.njit(cache=True)
-def _linear_taps(n_out, n_in):  # pragma: no cover - compiled
-    """cv2.resize's INTER_LINEAR taps along one axis: first source index and its weight's
-    complement (``(i + 0.5) * scale - 0.5``, clamped to the edge samples)."""
-    scale = n_in / n_out
-    idx = np.empty(n_out, np.int64)
-    frac = np.empty(n_out, np.float32)
-    for i in range(n_out):
-        f = (i + 0.5) * scale - 0.5
-        s = int(np.floor(f))
-        f -= s
-        if s < 0:
-            s, f = 0, 0.0
-        if s >= n_in - 1:
-            s, f = n_in - 1, 0.0
-        idx[i] = s
-        frac[i] = f
-    return idx, frac
-
-
-@numba.njit(cache=True)
-def _ycc_kernel(y, halves, out):  # pragma: no cover - compiled
-    """out (H, W, 3) = Y and the two half-resolution chroma channels up-sampled bilinearly.
-
-    The interleaved canvas in one pass, with :func:`cv2.resize`'s ``INTER_LINEAR``
-    taps: writing the channels of (H, W, 3) from numpy, one strided copy each,
-    took 0.85 ms for 432x300, more than the up-sampling.
-    """
-    h, w = y.shape
-    h2, w2 = halves.shape[1], halves.shape[2]
-    iy, fy = _linear_taps(h, h2)
-    ix, fx = _linear_taps(w, w2)
-    for r in range(h):
-        r0 = iy[r]
-        r1 = min(r0 + 1, h2 - 1)
-        b = fy[r]
-        a = 1.0 - b
-        for x in range(w):
-            c0 = ix[x]
-            c1 = min(c0 + 1, w2 - 1)
-            d = fx[x]
-            e = 1.0 - d
-            out[r, x, 0] = y[r, x]
-            for c in range(2):
-                top = e * halves[c, r0, c0] + d * halves[c, r0, c1]
-                bottom = e * halves[c, r1, c0] + d * halves[c, r1, c1]
-                out[r, x, c + 1] = a * top + b * bottom
-
-
 @numba.njit(cache=True, fastmath=True)
 def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - compiled
     """out = alpha * rgb(ycc) + (1 - alpha) * neutral, clipped to 0..1.
