@@ -147,6 +147,53 @@ def test_statistics_matching_picks_the_closest_sigma(syn):
                 assert sel.first[f, r, ty, tx] == best
 
 
+@pytest.mark.parametrize("group", ["tile", "level", "band"])
+def test_the_stats_kernel_is_eq_10_11(group):
+    """Tiny exact inputs: the compiled choice is numpy's argmin of the grouped L1 cost."""
+    from facedetail.synthesis import _kernels
+
+    rng = np.random.default_rng(7)
+    n_tiles, n, n_bands, n_regions = 6, 5, 8, 3
+    sigma = rng.random((n_tiles, n, n_bands))
+    w = rng.dirichlet(np.ones(n), size=n_regions)
+    w[1, [0, 2]] = 0.0  # weights of 0 are skipped, not miscounted
+    w[1] /= w[1].sum()
+    groups = {"tile": np.zeros(n_bands), "level": np.arange(n_bands) // 4}.get(
+        group, np.arange(n_bands)
+    ).astype(np.int64)
+    regions = np.repeat(np.arange(n_regions), n_tiles).astype(np.int64)
+    tiles = np.tile(np.arange(n_tiles), n_regions).astype(np.int64)
+    out = np.full((int(groups.max()) + 1, n_regions, n_tiles), -1, np.int32)
+    _kernels._stats_kernel(w, sigma, regions, tiles, groups, out)
+    for r, t in zip(regions, tiles, strict=True):
+        target = w[r] @ sigma[t]  # (bands,)
+        dist = np.abs(target[None] - sigma[t])  # (n, bands)
+        for q in range(out.shape[0]):
+            assert out[q, r, t] == np.argmin(dist[:, groups == q].sum(axis=1))
+
+
+def test_the_compose_and_paste_kernels_are_their_definitions():
+    from facedetail.alignment import _YCC_TO_RGB
+    from facedetail.synthesis import _kernels
+
+    rng = np.random.default_rng(13)
+    ycc = rng.uniform(-0.2, 1.2, (7, 6, 3)).astype(np.float32)  # some clip
+    alpha = rng.random((7, 6)).astype(np.float32)
+    alpha[0] = 0.0
+    alpha[1] = 1.0
+    neutral = rng.random((7, 6, 3)).astype(np.float32)
+    out = np.empty_like(ycc)
+    _kernels._compose_kernel(ycc, _YCC_TO_RGB, alpha, neutral, out)
+    rgb = np.clip((ycc - [0.0, 0.5, 0.5]) @ _YCC_TO_RGB.T, 0, 1)
+    want = alpha[..., None] * rgb + (1 - alpha[..., None]) * neutral
+    np.testing.assert_allclose(out, want, atol=1e-6)
+    frame = rng.integers(0, 256, (7, 6, 3)).astype(np.uint8)
+    pasted = frame.copy()
+    _kernels._paste_kernel(out, alpha, pasted)
+    want = alpha[..., None] * out * 255 + (1 - alpha[..., None]) * frame
+    assert np.abs(pasted.astype(float) - want).max() <= 0.5 + 1e-3  # rounded to nearest
+
+
 @pytest.mark.parametrize("shape", [(6, 5), (3, 5)])  # (3, 5): a tile row with no pixel
 def test_the_blend_by_tile_rows_is_the_definition(shape):
     from facedetail.synthesis import _masks
@@ -165,6 +212,8 @@ def test_the_blend_by_tile_rows_is_the_definition(shape):
         for r in np.flatnonzero(blend):
             ref[b] += grid_.dense[r] * np.tensordot(w[r], stacks[b], axes=1)
     np.testing.assert_allclose(_blend_rows(stacks, grid_, blend, w), ref, rtol=1e-5, atol=1e-6)
+    serial = _blend_rows(stacks, grid_, blend, w, parallel=False)
+    np.testing.assert_array_equal(serial, _blend_rows(stacks, grid_, blend, w))
 
 
 def test_the_serial_blend_kernel_is_the_parallel_one():

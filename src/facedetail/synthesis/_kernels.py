@@ -6,14 +6,17 @@ choice per (region, tile), the colour composition and the paste.  The plain
 numpy definition of the gather and blend is in :mod:`._reference`; the tests
 hold them equal.
 
-The short per-pixel passes (compose, paste, the blends of the low band and the
-colour: well under a millisecond each) run on one thread: a parallel launch
-waits for every worker at its barrier, which on a loaded machine costs
-~20 ms a launch (measured), far more than the pass.  The long passes (the
-high-band gather and blend) stay parallel.
+The short passes (compose, paste, the blends of the low band and the colour,
+eq 10-11's choice: a few milliseconds at most) run on one thread: a parallel
+launch waits for every worker at its barrier, which on a loaded machine costs
+4-20 ms a launch (measured), more than the pass.  The long passes (the
+high-band gather and the blend of the full-resolution high bands) stay
+parallel.
 """
 
 from __future__ import annotations
+
+import types
 
 import numba
 import numpy as np
@@ -29,9 +32,16 @@ def _gather_bands_kernel(
 
     For every pixel, the regions covering it (``index``, ``weight``) each give
     the value of the prototype their selection names for the pixel's tile.
+    With the choice looked up once per region and pixel (one group, the
+    default), the 8 full-resolution bands of man-mouth's ``stats`` took 1.9 ms
+    on two threads and 4.7 ms on one at load 1.5 (the version before: 4.3 ms on
+    two); at load 6 it was the other way round, 12.8 ms on two and 5.5 on one.
     """
     n_bands = stacks.shape[0]
     k_max, h, w = index.shape
+    one_group = True
+    for b in range(n_bands):
+        one_group = one_group and groups[b] == groups[0]
     for y in numba.prange(h):
         ty = tile_row[y]
         for x in range(w):
@@ -44,6 +54,20 @@ def _gather_bands_kernel(
                     break
                 r = index[j, y, x]
                 if skip[r]:
+                    continue
+                if one_group:  # one choice for every band (the default): looked up once
+                    q = groups[0]
+                    p = first[q, r, ty, tx]
+                    a = fade[q, r, ty, tx]
+                    if a > 0.0:
+                        p2 = second[q, r, ty, tx]
+                        wa = wgt * (1.0 - a)
+                        wb = wgt * a
+                        for b in range(n_bands):
+                            out[b, y, x] += wa * stacks[b, p, y, x] + wb * stacks[b, p2, y, x]
+                    else:
+                        for b in range(n_bands):
+                            out[b, y, x] += wgt * stacks[b, p, y, x]
                     continue
                 for b in range(n_bands):
                     q = groups[b]
@@ -75,7 +99,25 @@ def _blend_kernel(stack, index, weight, region_weights, skip, out):  # pragma: n
             out[y, x] = acc
 
 
-_blend_kernel_serial = numba.njit(cache=True)(_blend_kernel.py_func)
+def _one_thread(kernel, name: str):
+    """``kernel`` compiled for one thread, under its own name.
+
+    Numba's on-disk cache names a function's entries by its name and line, not by
+    its options: ``njit(cache=True)(kernel.py_func)`` shares the parallel kernel's
+    cache file, and whichever was compiled first is what both load.  The
+    "serial" low-band blend loaded the parallel one and cost 8 ms a call on the
+    loaded machine instead of 0.08 ms (measured).  A copy of the function named
+    ``name`` gets its own cache file.
+    """
+    fn = kernel.py_func
+    code = fn.__code__.replace(co_name=name, co_qualname=name)
+    twin = types.FunctionType(code, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = name
+    twin.__doc__ = fn.__doc__
+    return numba.njit(cache=True)(twin)
+
+
+_blend_kernel_serial = _one_thread(_blend_kernel, "_blend_kernel_serial")
 """The same blend on one thread (for the small low band and colour)."""
 
 
@@ -142,6 +184,11 @@ def _blend_rows_kernel(
                         out[b, y, x] += coef[i, y - y0, x] * stacks[b, i, y, x]
 
 
+_blend_rows_kernel_serial = _one_thread(_blend_rows_kernel, "_blend_rows_kernel_serial")
+"""The same blend by tile rows on one thread (for the half-resolution colour: 2.4 ms here
+on one thread against 1.2 ms on two when the machine is quiet, and 18 ms when it is not)."""
+
+
 @numba.njit(cache=True)
 def _weighted_sum_kernel(stack, used, coef, out):  # pragma: no cover - compiled
     """out = Σ_k coef[k] * stack[used[k]] over the images of a stack (n, h, w), row by row.
@@ -161,54 +208,87 @@ def _weighted_sum_kernel(stack, used, coef, out):  # pragma: no cover - compiled
                 out[y, x] += c * stack[i, y, x]
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma: no cover
-    """Eq 10-11 for every (region, tile) entry; one choice per group of bands."""
+    """Eq 10-11 for every (region, tile) entry; one choice per group of bands.
+
+    Per entry, the target ``Σ_f = Σ_i w_ri σ_if`` (prototypes with weight 0
+    skipped) and every prototype's cost ``Σ_{f in group} |Σ_f - σ_if|``, both
+    read along a tile's contiguous (prototype, band) block, with the two small
+    buffers allocated once, not per entry.  ``fastmath`` lets the sums over
+    the bands vectorize (their order is free; the inputs are finite).  One
+    thread: 6545 entries of man-mouth took 4.1 ms here against 16.6 ms in
+    parallel on the loaded machine (the old per-entry version: 31 and 28 ms).
+    """
     _, n, n_bands = sigma.shape
     n_groups = out.shape[0]
-    for e in numba.prange(regions.shape[0]):
-        target = np.empty(n_bands)
-        cost = np.empty((n_groups, n))
+    target = np.empty(n_bands)
+    cost = np.empty((n_groups, n))
+    for e in range(regions.shape[0]):
         r = regions[e]
         t = tiles[e]
-        for f in range(n_bands):
-            acc = 0.0
-            for i in range(n):
-                acc += weights[r, i] * sigma[t, i, f]
-            target[f] = acc
-        cost[:, :] = 0.0
+        target[:] = 0.0
         for i in range(n):
-            for f in range(n_bands):
-                cost[group_of_band[f], i] += abs(target[f] - sigma[t, i, f])
+            c = weights[r, i]
+            if c != 0.0:
+                for f in range(n_bands):
+                    target[f] += c * sigma[t, i, f]
+        if n_groups == 1:  # the default (one choice per tile): a plain reduction
+            for i in range(n):
+                acc = 0.0
+                for f in range(n_bands):
+                    acc += abs(target[f] - sigma[t, i, f])
+                cost[0, i] = acc
+        else:
+            cost[:, :] = 0.0
+            for i in range(n):
+                for f in range(n_bands):
+                    cost[group_of_band[f], i] += abs(target[f] - sigma[t, i, f])
         for q in range(n_groups):
-            out[q, r, t] = np.argmin(cost[q])
+            best = 0
+            for i in range(1, n):
+                if cost[q, i] < cost[q, best]:
+                    best = i
+            out[q, r, t] = best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - compiled
-    """out = alpha * rgb(ycc) + (1 - alpha) * neutral, clipped to 0..1."""
+    """out = alpha * rgb(ycc) + (1 - alpha) * neutral, clipped to 0..1.
+
+    The matrix is read into locals once: read in the loop, every store to
+    ``out`` (which might alias it, as far as the compiler knows) reloads it.
+    """
     h, w, _ = ycc.shape
-    for y in numba.prange(h):
+    m00, m01, m02 = matrix[0, 0], matrix[0, 1], matrix[0, 2]
+    m10, m11, m12 = matrix[1, 0], matrix[1, 1], matrix[1, 2]
+    m20, m21, m22 = matrix[2, 0], matrix[2, 1], matrix[2, 2]
+    for y in range(h):
         for x in range(w):
             a = alpha[y, x]
+            b = 1.0 - a
             l0 = ycc[y, x, 0]
             l1 = ycc[y, x, 1] - 0.5
             l2 = ycc[y, x, 2] - 0.5
-            for c in range(3):
-                v = matrix[c, 0] * l0 + matrix[c, 1] * l1 + matrix[c, 2] * l2
-                v = min(max(v, 0.0), 1.0)
-                out[y, x, c] = a * v + (1.0 - a) * neutral[y, x, c]
+            r = min(max(m00 * l0 + m01 * l1 + m02 * l2, 0.0), 1.0)
+            g = min(max(m10 * l0 + m11 * l1 + m12 * l2, 0.0), 1.0)
+            u = min(max(m20 * l0 + m21 * l1 + m22 * l2, 0.0), 1.0)
+            out[y, x, 0] = a * r + b * neutral[y, x, 0]
+            out[y, x, 1] = a * g + b * neutral[y, x, 1]
+            out[y, x, 2] = a * u + b * neutral[y, x, 2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _paste_kernel(box, alpha, frame):  # pragma: no cover - compiled
     """frame = alpha * box + (1 - alpha) * frame, in place, uint8."""
     h, w, _ = box.shape
-    for y in numba.prange(h):
+    for y in range(h):
         for x in range(w):
             a = alpha[y, x]
+            s = a * 255.0
+            b = 1.0 - a
             for c in range(3):
-                v = a * box[y, x, c] * 255.0 + (1.0 - a) * frame[y, x, c] + 0.5
+                v = s * box[y, x, c] + b * frame[y, x, c] + 0.5
                 frame[y, x, c] = np.uint8(min(max(v, 0.0), 255.0))
 
 
