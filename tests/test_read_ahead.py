@@ -204,5 +204,21 @@ def test_map_ordered_raises_a_failure_where_its_result_was_due():
     assert not [t for t in threading.enumerate() if t.name.startswith("frame")]
 
 
-def test_frame_threads_is_one_or_two():
-    assert frame_threads() in (1, 2)
+def test_frame_threads_is_one_or_two_and_knows_the_layer_in_a_fresh_process():
+    # In a process where no parallel loop has run yet (a fresh `facedetail animate` after
+    # an auto plan: its kernels are serial), numba cannot say its layer; frame_threads runs
+    # one so that the answer is the machine's, not 1 by default.
+    import subprocess
+    import sys
+
+    code = (
+        "import numba, os\n"
+        "from facedetail.io import frame_threads\n"
+        "n = frame_threads()\n"
+        "layer = numba.threading_layer()\n"
+        "safe = layer in ('omp', 'tbb') and (os.cpu_count() or 1) >= 2\n"
+        "print(n, layer, n == (2 if safe else 1))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "True", out.stdout + out.stderr
+    assert frame_threads() in (1, 2) and frame_threads(1) == 1

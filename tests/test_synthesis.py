@@ -277,6 +277,20 @@ def test_the_tile_sigma_kernel_is_tile_sigma(shape):
     np.testing.assert_allclose(out, tile_sigma([band], (40, 30), 8)[0], rtol=1e-5, atol=1e-7)
 
 
+def test_the_eq10_sigma_kernel_is_the_dense_contraction():
+    from facedetail.synthesis import _kernels
+
+    rng = np.random.default_rng(11)
+    regional = rng.random((5, 12)).astype(np.float32)
+    regional[rng.random((5, 12)) < 0.6] = 0.0  # most prototypes absent from most tiles
+    sigma = rng.random((5, 3, 12)).astype(np.float32)
+    out = np.full((3, 12), np.nan, np.float32)
+    _kernels._eq10_sigma_kernel(regional, sigma, out)
+    np.testing.assert_allclose(out, np.einsum("nk,nfk->fk", regional, sigma), rtol=1e-6)
+    _kernels._eq10_sigma_kernel(np.zeros_like(regional), sigma, out)
+    assert not out.any()
+
+
 def test_blend_with_one_weight_vector_is_the_weighted_average(synth, syn):
     model = syn.model
     w = np.random.default_rng(2).dirichlet(np.ones(model.n_prototypes))

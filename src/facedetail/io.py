@@ -801,8 +801,9 @@ def frame_threads(wanted: int | None = None) -> int:
     frames.  The synthesis kernels launch numba parallel loops, which two
     threads may only do at once under a thread-safe numba layer (OpenMP or
     TBB, not numba's own ``workqueue``, which aborts the process), so the
-    answer is 1 unless such a layer is running.  Call it after a first frame
-    has been synthesized (numba picks its layer at the first parallel loop).
+    answer is 1 unless such a layer is running.  numba picks its layer at the
+    first parallel loop of the process; if none has run yet, a tiny one is run
+    here so that the layer is known.
 
     Example
     -------
@@ -813,8 +814,11 @@ def frame_threads(wanted: int | None = None) -> int:
 
     try:
         layer = numba.threading_layer()
-    except ValueError:  # no parallel loop has run yet: nothing known, stay serial
-        return 1
+    except ValueError:  # no parallel loop has run yet in this process: run one
+        from .synthesis._kernels import _first_parallel_loop
+
+        _first_parallel_loop(np.zeros(2))
+        layer = numba.threading_layer()
     if layer not in ("omp", "tbb"):
         return 1
     return wanted or max(1, min(2, os.cpu_count() or 1))

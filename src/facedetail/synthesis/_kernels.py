@@ -314,3 +314,35 @@ def _tile_sigma_kernel(band, rows, cols, out):  # pragma: no cover - compiled
             area = (r1 - r0) * (c1 - c0)
             mean = s / area
             out[ty, tx] = np.sqrt(max(s2 / area - mean * mean, 0.0))
+
+
+@numba.njit(cache=True)
+def _eq10_sigma_kernel(regional, sigma, out):  # pragma: no cover - compiled
+    """Eq 10's Σ of every high band and tile: ``out[f, k] = Σ_n regional[n, k] sigma[n, f, k]``.
+
+    ``regional`` (n, K): every prototype's weight in every tile (its regions' weights
+    times their feathered tile masks); ``sigma`` (n, F, K): the prototypes' tile σ.
+    Eq 12's weights have a few prototypes per region, so most ``regional`` entries are 0
+    and are skipped: a quarter of the work of the dense contraction.
+    """
+    n, k_count = regional.shape
+    f_count = sigma.shape[1]
+    out[:] = 0.0
+    for i in range(n):
+        for k in range(k_count):
+            r = regional[i, k]
+            if r == 0.0:
+                continue
+            for f in range(f_count):
+                out[f, k] += r * sigma[i, f, k]
+
+
+@numba.njit(parallel=True, cache=True)
+def _first_parallel_loop(out):  # pragma: no cover - compiled
+    """A parallel loop of no use but its side effect: numba chooses its threading layer.
+
+    :func:`facedetail.io.frame_threads` asks which layer runs, and numba knows only
+    once a parallel loop has run in the process.
+    """
+    for i in numba.prange(out.shape[0]):
+        out[i] = i
