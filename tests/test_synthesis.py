@@ -281,13 +281,16 @@ def test_the_eq10_sigma_kernel_is_the_dense_contraction():
     from facedetail.synthesis import _kernels
 
     rng = np.random.default_rng(11)
-    regional = rng.random((5, 12)).astype(np.float32)
-    regional[rng.random((5, 12)) < 0.6] = 0.0  # most prototypes absent from most tiles
+    weights = rng.random((4, 5)).astype(np.float32)
+    weights[rng.random((4, 5)) < 0.6] = 0.0  # a few prototypes per region
+    weights[:, 2] = 0.0  # one no region uses
+    masks = rng.random((4, 12)).astype(np.float32)
     sigma = rng.random((5, 3, 12)).astype(np.float32)
     out = np.full((3, 12), np.nan, np.float32)
-    _kernels._eq10_sigma_kernel(regional, sigma, out)
-    np.testing.assert_allclose(out, np.einsum("nk,nfk->fk", regional, sigma), rtol=1e-6)
-    _kernels._eq10_sigma_kernel(np.zeros_like(regional), sigma, out)
+    _kernels._eq10_sigma_kernel(weights, masks, sigma, out)
+    want = np.einsum("rk,rn,nfk->fk", masks, weights, sigma)
+    np.testing.assert_allclose(out, want, rtol=1e-5)
+    _kernels._eq10_sigma_kernel(np.zeros_like(weights), masks, sigma, out)
     assert not out.any()
 
 

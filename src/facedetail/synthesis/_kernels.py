@@ -316,25 +316,39 @@ def _tile_sigma_kernel(band, rows, cols, out):  # pragma: no cover - compiled
             out[ty, tx] = np.sqrt(max(s2 / area - mean * mean, 0.0))
 
 
-@numba.njit(cache=True)
-def _eq10_sigma_kernel(regional, sigma, out):  # pragma: no cover - compiled
-    """Eq 10's Σ of every high band and tile: ``out[f, k] = Σ_n regional[n, k] sigma[n, f, k]``.
+@numba.njit(cache=True, fastmath=True)
+def _eq10_sigma_kernel(weights, masks, sigma, out):  # pragma: no cover - compiled
+    """Eq 10's Σ of every high band and tile: ``out[f, k] = Σ_n (Σ_r w[r, n] m[r, k]) σ[n, f, k]``.
 
-    ``regional`` (n, K): every prototype's weight in every tile (its regions' weights
-    times their feathered tile masks); ``sigma`` (n, F, K): the prototypes' tile σ.
-    Eq 12's weights have a few prototypes per region, so most ``regional`` entries are 0
-    and are skipped: a quarter of the work of the dense contraction.
+    ``weights`` (R, n): eq 12's weights of every region; ``masks`` (R, K): the regions'
+    feathered tile masks; ``sigma`` (n, F, K): the prototypes' tile σ.  Eq 12 gives
+    each region a few prototypes, so a prototype no region uses is skipped whole, and
+    the rest runs along the tiles, contiguous in memory.  (One loop, not a matrix
+    product: numpy's would start the BLAS threads, whose spinning afterwards took the
+    second core from the next frame's parallel loops.)
     """
-    n, k_count = regional.shape
+    n_regions, n = weights.shape
+    k_count = masks.shape[1]
     f_count = sigma.shape[1]
     out[:] = 0.0
+    row = np.empty(k_count, np.float32)
     for i in range(n):
-        for k in range(k_count):
-            r = regional[i, k]
-            if r == 0.0:
-                continue
-            for f in range(f_count):
-                out[f, k] += r * sigma[i, f, k]
+        used = False
+        for r in range(n_regions):
+            if weights[r, i] != 0.0:
+                used = True
+                break
+        if not used:
+            continue
+        row[:] = 0.0
+        for r in range(n_regions):
+            w = weights[r, i]
+            if w != 0.0:
+                for k in range(k_count):
+                    row[k] += w * masks[r, k]
+        for f in range(f_count):
+            for k in range(k_count):
+                out[f, k] += row[k] * sigma[i, f, k]
 
 
 @numba.njit(parallel=True, cache=True)

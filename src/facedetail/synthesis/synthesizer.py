@@ -998,12 +998,12 @@ class Synthesizer:
         m = self._model
         grid = m.config.grid
         masks = self._masks.tile_masks  # (R, G, G)
-        weights = np.asarray(selection.weights, dtype=np.float32)  # (R, n)
-        regional = weights.T @ masks.reshape(len(masks), -1).astype(np.float32, copy=False)
+        weights = np.ascontiguousarray(selection.weights, dtype=np.float32)  # (R, n)
         n, n_high = m.sigma.shape[:2]
         target = np.empty((n_high, grid * grid), np.float32)
         sigma = np.ascontiguousarray(m.sigma, dtype=np.float32).reshape(n, n_high, -1)
-        _kernels._eq10_sigma_kernel(regional, sigma, target)
+        flat = np.ascontiguousarray(masks.reshape(len(masks), -1), dtype=np.float32)
+        _kernels._eq10_sigma_kernel(weights, flat, sigma, target)
         target = target.reshape(n_high, grid, grid)
         current = np.empty((len(bands) - 1, grid, grid), np.float32)
         for f, band in enumerate(bands[:-1]):
