@@ -217,6 +217,22 @@ class DlibTracker:
         ]
 
 
+def dlib68_base(base, needs: str):
+    """``base`` (a new :class:`DlibTracker` by default) for a stage that needs dlib's 68 points.
+
+    ``needs`` starts the refusal: "gaze needs dlib's 68 points to find the irises in".
+    """
+    from ..errors import InputError
+
+    if base is None:
+        base = DlibTracker()
+    if getattr(base, "scheme_name", None) != "dlib68" or base.n_points != 68:
+        raise InputError(
+            f"{needs}, not the {getattr(base, 'scheme_name', '?')} tracker's {base.n_points}"
+        )
+    return base
+
+
 def _overlap(a: Box, b: Box) -> float:
     """Intersection over union of two boxes."""
     iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))

@@ -569,16 +569,9 @@ class IrisTracker:
     n_points = 70
 
     def __init__(self, base=None) -> None:
-        if base is None:
-            from ._dlib import DlibTracker
+        from ._dlib import dlib68_base
 
-            base = DlibTracker()
-        if getattr(base, "scheme_name", None) != "dlib68" or base.n_points != 68:
-            raise InputError(
-                f"gaze needs dlib's 68 points to find the irises in, not the "
-                f"{getattr(base, 'scheme_name', '?')} tracker's {base.n_points}"
-            )
-        self.base = base
+        self.base = dlib68_base(base, "gaze needs dlib's 68 points to find the irises in")
 
     def __call__(self, frame: np.ndarray) -> np.ndarray | None:
         """dlib's 68 points of the face in ``frame`` and its two irises, (70, 2), or None."""

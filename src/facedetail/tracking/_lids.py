@@ -291,16 +291,9 @@ class LidTracker:
     n_points = 68
 
     def __init__(self, base=None) -> None:
-        if base is None:
-            from ._dlib import DlibTracker
+        from ._dlib import dlib68_base
 
-            base = DlibTracker()
-        if getattr(base, "scheme_name", None) != "dlib68" or base.n_points != 68:
-            raise InputError(
-                f"the lid correction needs dlib's 68 points, not the "
-                f"{getattr(base, 'scheme_name', '?')} tracker's {base.n_points}"
-            )
-        self.base = base
+        self.base = dlib68_base(base, "the lid correction needs dlib's 68 points")
 
     def __call__(self, frame: np.ndarray) -> np.ndarray | None:
         """dlib's 68 points of the face in ``frame`` with corrected lids, or None."""
