@@ -23,7 +23,7 @@ import numpy as np
 __all__ = ["field_map", "field_map_reference"]
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _field_kernel(dst, src, xs, ys, a, b, p, out):  # pragma: no cover - compiled
     n_lines = dst.shape[0]
     # Per-line constants, hoisted out of the pixel loops.

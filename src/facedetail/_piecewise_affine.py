@@ -93,7 +93,7 @@ def mesh(reference: np.ndarray, shape: tuple[int, int]) -> Mesh:
     return Mesh(shape, ring, np.ascontiguousarray(tri.simplices, dtype=np.int64))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _map_kernel(dst, src, triangles, out):  # pragma: no cover - compiled
     """Every pixel inside a (non-degenerate) target triangle: its affine source position.
 

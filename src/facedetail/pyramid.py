@@ -98,7 +98,7 @@ _STEER = np.array([[np.cos(np.deg2rad(t)), np.sin(np.deg2rad(t))] for t in ORIEN
 """Per orientation, (cos θ_k, sin θ_k): the weights of the steered sums of :meth:`collapse`."""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _steer_kernel(b0, b1, b2, b3, weights, cos_sum, sin_sum):  # pragma: no cover - compiled
     """Both steered sums of four bands in one pass (numpy makes a temporary per term)."""
     c0, c1, c2, c3 = weights[0, 0], weights[1, 0], weights[2, 0], weights[3, 0]

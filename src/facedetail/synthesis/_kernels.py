@@ -24,7 +24,7 @@ import numpy as np
 __all__: list[str] = []
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _gather_bands_kernel(
     stacks, groups, index, weight, tile_row, tile_col, first, second, fade, skip, out
 ):  # pragma: no cover - compiled
@@ -78,7 +78,7 @@ def _gather_bands_kernel(
                     out[b, y, x] += wgt * v
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _blend_kernel(stack, index, weight, region_weights, skip, out):  # pragma: no cover
     k_max, h, w = index.shape
     n = stack.shape[0]
@@ -114,14 +114,14 @@ def _one_thread(kernel, name: str):
     twin = types.FunctionType(code, fn.__globals__, name, fn.__defaults__, fn.__closure__)
     twin.__qualname__ = name
     twin.__doc__ = fn.__doc__
-    return numba.njit(cache=True)(twin)
+    return numba.njit(cache=True, nogil=True)(twin)
 
 
 _blend_kernel_serial = _one_thread(_blend_kernel, "_blend_kernel_serial")
 """The same blend on one thread (for the small low band and colour)."""
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _blend_rows_kernel(
     stacks,
     dense,
@@ -189,7 +189,7 @@ _blend_rows_kernel_serial = _one_thread(_blend_rows_kernel, "_blend_rows_kernel_
 on one thread against 1.2 ms on two when the machine is quiet, and 18 ms when it is not)."""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _weighted_sum_kernel(stack, used, coef, out):  # pragma: no cover - compiled
     """out = Σ_k coef[k] * stack[used[k]] over the images of a stack (n, h, w), row by row.
 
@@ -208,7 +208,7 @@ def _weighted_sum_kernel(stack, used, coef, out):  # pragma: no cover - compiled
                 out[y, x] += c * stack[i, y, x]
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, nogil=True)
 def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma: no cover
     """Eq 10-11 for every (region, tile) entry; one choice per group of bands.
 
@@ -252,7 +252,7 @@ def _stats_kernel(weights, sigma, regions, tiles, group_of_band, out):  # pragma
             out[q, r, t] = best
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, nogil=True)
 def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - compiled
     """out = alpha * rgb(ycc) + (1 - alpha) * neutral, clipped to 0..1.
 
@@ -278,7 +278,7 @@ def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - com
             out[y, x, 2] = a * u + b * neutral[y, x, 2]
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, nogil=True)
 def _paste_kernel(box, alpha, frame):  # pragma: no cover - compiled
     """frame = alpha * box + (1 - alpha) * frame, in place, uint8."""
     h, w, _ = box.shape
@@ -292,7 +292,7 @@ def _paste_kernel(box, alpha, frame):  # pragma: no cover - compiled
                 frame[y, x, c] = np.uint8(min(max(v, 0.0), 255.0))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _tile_sigma_kernel(band, rows, cols, out):  # pragma: no cover - compiled
     """Standard deviation of ``band`` in every tile window (``rows``, ``cols``: [start, stop)).
 
@@ -316,7 +316,7 @@ def _tile_sigma_kernel(band, rows, cols, out):  # pragma: no cover - compiled
             out[ty, tx] = np.sqrt(max(s2 / area - mean * mean, 0.0))
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, nogil=True)
 def _eq10_sigma_kernel(weights, masks, sigma, out):  # pragma: no cover - compiled
     """Eq 10's Σ of every high band and tile: ``out[f, k] = Σ_n (Σ_r w[r, n] m[r, k]) σ[n, f, k]``.
 
@@ -351,7 +351,7 @@ def _eq10_sigma_kernel(weights, masks, sigma, out):  # pragma: no cover - compil
                 out[f, k] += row[k] * sigma[i, f, k]
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _first_parallel_loop(out):  # pragma: no cover - compiled
     """A parallel loop of no use but its side effect: numba chooses its threading layer.
 
