@@ -683,15 +683,17 @@ def _plan_body(spec: _Spec, *deps) -> _Result:
 
     a = spec.args
     model, synth = _synthesizer(Path(spec.input), spec.settings["synthesis"])
-    from .tracking import gaze_tracker, wants_lids
+    from .tracking import wants_lids
 
     asked = getattr(a, "lids", None)
-    lids = None if asked is None else wants_lids(asked)
-    # The model's points: with the irises when it has them (lids corrected inside the iris
-    # tracker, which track_source does not wrap again).
-    tracker = gaze_tracker(gaze=True, lids=lids) if model.scheme.irises else None
     drive = load_drive(
-        spec.drive, model, a.retarget, a.driver_neutral, a.smooth, tracker=tracker, lids=lids
+        spec.drive,
+        model,
+        a.retarget,
+        a.driver_neutral,
+        a.smooth,
+        lids=None if asked is None else wants_lids(asked),
+        gaze=bool(model.scheme.irises),  # the model's points: with the irises when it has them
     )
     if not drive.found.all():
         warnings.warn(

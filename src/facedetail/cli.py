@@ -267,8 +267,6 @@ def cmd_animate(args) -> int:
     if args.side_by_side:
         check_side_by_side(args.drive)
     model = load_model(args.model)
-    from .tracking import gaze_tracker
-
     drive = load_drive(
         args.drive,
         model,
@@ -279,9 +277,8 @@ def cmd_animate(args) -> int:
         pose=args.pose,
         start=args.start,
         end=args.end,
-        # A driving video is tracked with the irises when the model has them.
-        tracker=gaze_tracker(gaze=True, lids=_lids(args)) if model.scheme.irises else None,
         lids=None if args.lids is None else _lids(args),
+        gaze=bool(model.scheme.irises),  # a driving video: with the irises the model has
     )
     _missing(drive.names, drive.found, args.drive, "interpolated")
     synth = Synthesizer(model, settings)

@@ -435,6 +435,7 @@ def load_drive(
     ahead: int | None = None,
     transfer: Transfer = "features",
     lids: bool | None = None,
+    gaze: bool = False,
 ) -> Drive:
     """Read or track a driving performance and turn it into the actor's target points.
 
@@ -472,6 +473,9 @@ def load_drive(
         For a video: the lids from the image (:func:`facedetail.tracking.correct_lids`;
         default :data:`facedetail.tracking.LIDS_DEFAULT`).  A driver whose blinks dlib
         leaves half open then shuts the actor's eyes.
+    gaze : bool
+        For a video: track the irises too (:func:`facedetail.tracking.gaze_tracker`),
+        as a gaze model's points need.
 
     Returns
     -------
@@ -516,7 +520,7 @@ def load_drive(
         source = open_source(path)
         span = frame_range(len(source), start, end, str(path))
         track = track_source(
-            source, smooth, tracker=tracker, progress=progress, ahead=ahead, lids=lids
+            source, smooth, tracker=tracker, progress=progress, ahead=ahead, gaze=gaze, lids=lids
         )
         names = source.names
         own = _same_file(source.path, model.source)
