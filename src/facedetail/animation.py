@@ -534,13 +534,9 @@ def _render_all(synth: Synthesizer, made: Plan, progress: Progress | None) -> It
     """Every frame in order, two at a time where the machine allows (as ``render_drive``)."""
     from .io import frame_threads, map_ordered
 
-    def frames() -> Iterator[np.ndarray]:
-        yield render(synth, made, 0)  # in this thread: numba chooses its threading layer here
-        yield from map_ordered(
-            lambda t: render(synth, made, t), range(1, made.n_frames), frame_threads()
-        )
-
-    made_frames = frames()
+    made_frames = map_ordered(
+        lambda t: render(synth, made, t), range(made.n_frames), frame_threads()
+    )
     try:
         if progress is None:
             yield from made_frames

@@ -682,14 +682,7 @@ def _render_span(
     def one(t: int) -> np.ndarray:
         return posed(render(synth, plan, t), drive.pose[t], fill)
 
-    def frames() -> Iterator[np.ndarray]:
-        span = drive.span
-        if len(span) == 0:
-            return
-        yield one(span[0])  # in this thread: numba chooses its threading layer here
-        yield from map_ordered(one, span[1:], frame_threads(threads))
-
-    made = frames()
+    made = map_ordered(one, drive.span, frame_threads(threads))
     loop = made if progress is None else progress(made, "frames", total=len(drive.span))
     left = driver_frames(drive) if side_by_side else None
     try:
