@@ -90,6 +90,7 @@ MIN_COVER = 0.34
 MIN_CONTRAST = 0.05
 #: Eyes narrower than this (frame pixels) are too small to hold a measurable iris.
 _MIN_EYE_WIDTH = 6.0
+_OPENING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_HIGHLIGHT, _HIGHLIGHT))
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,14 @@ class IrisEstimate:
     contrast: float
 
 
-def _check(frame, points) -> tuple[np.ndarray, np.ndarray]:
+def check_eyes(frame, points, purpose: str, inside: bool = True) -> np.ndarray:
+    """``points`` as float64 after checking a frame and its eye points; InputError otherwise.
+
+    ``purpose`` ends the point-count message ("to find the irises"); with
+    ``inside`` the eye points must lie in the frame too.  The validator of
+    everything that reads dlib's eyes from an image (this module and the lid
+    correction).
+    """
     if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8:
         kind = frame.dtype if isinstance(frame, np.ndarray) else type(frame).__name__
         raise InputError(f"the frame must be an RGB uint8 array, got {kind}")
@@ -126,37 +134,39 @@ def _check(frame, points) -> tuple[np.ndarray, np.ndarray]:
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 48:
         raise InputError(
-            f"need dlib's 68 points (or more) as an (N, 2) array to find the irises, "
-            f"got shape {pts.shape}"
+            f"need dlib's 68 points (or more) as an (N, 2) array {purpose}, got shape {pts.shape}"
         )
     h, w = frame.shape[:2]
     for k in range(36, 48):
         x, y = pts[k]
         if not (np.isfinite(x) and np.isfinite(y)):
             raise InputError(f"eye point {k} is not a finite number: ({x}, {y})")
-        if not (-0.5 <= x <= w - 0.5 and -0.5 <= y <= h - 0.5):
+        if inside and not (-0.5 <= x <= w - 0.5 and -0.5 <= y <= h - 0.5):
             raise InputError(f"eye point {k} at ({x:.1f}, {y:.1f}) lies outside the {w}x{h} frame")
-    return frame, pts
+    return pts
 
 
-def _disc(radius: float) -> np.ndarray:
-    n = int(np.ceil(radius))
-    y, x = np.mgrid[-n : n + 1, -n : n + 1]
-    return (x * x + y * y <= radius * radius).astype(np.float32)
+def eye_patch(grey: np.ndarray, contour: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """One eye's level patch, reflections removed, and its patch-to-frame affine.
 
+    The patch is :data:`PATCH_EYE_WIDTH` pixels per corner-to-corner eye width,
+    ``_PATCH_SIZE`` eye widths around the contour's centroid, level along the
+    corners, after a grey opening of ``_HIGHLIGHT`` pixels; None for an eye
+    narrower than ``_MIN_EYE_WIDTH`` frame pixels.  Shared by the iris search and
+    the lid correction, so both read the same pixels.
 
-def _eye(grey: np.ndarray, contour: np.ndarray) -> IrisEstimate:
-    """The iris of one eye (``contour``: its six dlib points) in a float32 grey frame."""
+    Parameters
+    ----------
+    grey : ndarray, shape (H, W), float32
+    contour : ndarray, shape (6, 2)
+        The eye's six dlib points in ``grey``'s pixels (0 and 3 the corners).
+    """
     c0, c1 = contour[0], contour[3]
     width = float(np.linalg.norm(c1 - c0))
-    radius = IRIS_RADIUS * width
-    none = IrisEstimate(np.full(2, np.nan), False, radius, 0.0, 0.0)
     if width < _MIN_EYE_WIDTH:
-        return none
-    # Patch -> frame: level along the corners, PATCH_EYE_WIDTH px per eye width.
+        return None
     along = (c1 - c0) / width
-    scale = width / PATCH_EYE_WIDTH
-    a = scale * np.array([[along[0], -along[1]], [along[1], along[0]]])
+    a = (width / PATCH_EYE_WIDTH) * np.array([[along[0], -along[1]], [along[1], along[0]]])
     pw = round(_PATCH_SIZE[0] * PATCH_EYE_WIDTH)
     ph = round(_PATCH_SIZE[1] * PATCH_EYE_WIDTH)
     t = contour.mean(axis=0) - a @ np.array([(pw - 1) / 2, (ph - 1) / 2])
@@ -168,9 +178,25 @@ def _eye(grey: np.ndarray, contour: np.ndarray) -> IrisEstimate:
         flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
         borderMode=cv2.BORDER_REPLICATE,
     )
-    patch = cv2.morphologyEx(
-        patch, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_HIGHLIGHT,) * 2)
-    )
+    return cv2.morphologyEx(patch, cv2.MORPH_OPEN, _OPENING), to_frame
+
+
+def _disc(radius: float) -> np.ndarray:
+    n = int(np.ceil(radius))
+    y, x = np.mgrid[-n : n + 1, -n : n + 1]
+    return (x * x + y * y <= radius * radius).astype(np.float32)
+
+
+def _eye(grey: np.ndarray, contour: np.ndarray) -> IrisEstimate:
+    """The iris of one eye (``contour``: its six dlib points) in a float32 grey frame."""
+    radius = IRIS_RADIUS * float(np.linalg.norm(contour[3] - contour[0]))
+    none = IrisEstimate(np.full(2, np.nan), False, radius, 0.0, 0.0)
+    made = eye_patch(grey, contour)
+    if made is None:
+        return none
+    patch, to_frame = made
+    ph, pw = patch.shape
+    a, t = to_frame[:, :2], to_frame[:, 2]
     local = (contour - t) @ np.linalg.inv(a).T
     mask = np.zeros((ph, pw), np.uint8)
     cv2.fillPoly(mask, [np.round(local * 16).astype(np.int32)], 1, shift=4)
@@ -237,7 +263,7 @@ def measure_irises(frame: np.ndarray, points: np.ndarray) -> tuple[IrisEstimate,
     >>> right.visible, right.cover  # doctest: +SKIP
     (True, 0.71)
     """
-    frame, pts = _check(frame, points)
+    pts = check_eyes(frame, points, "to find the irises")
     grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY).astype(np.float32)
     right, left = (_eye(grey, pts[list(eye)]) for eye in EYES)
     return right, left

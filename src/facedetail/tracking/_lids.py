@@ -41,8 +41,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..errors import InputError
-from ._iris import EYES, PATCH_EYE_WIDTH
+from ._iris import EYES, PATCH_EYE_WIDTH, check_eyes, eye_patch
 
 __all__ = [
     "APERTURE_SCALE",
@@ -74,34 +73,10 @@ _ROW_PERCENTILE = 90.0
 _LID_PERCENTILE = 90.0
 #: Columns between these fractions of the corner-to-corner width count.
 _COLUMNS = (0.15, 0.85)
-#: Patch size (width, height) in eye widths, centred on the eye contour (the iris patch's).
-_PATCH_SIZE = (1.6, 1.0)
-#: Side (patch pixels) of the grey opening that removes reflections, as in the iris code.
-_HIGHLIGHT = 5
-_MIN_EYE_WIDTH = 6.0
+#: How the eye validator's point-count message ends here.
+_PURPOSE = "to correct the lids"
 #: Upper and lower lid pairs of each eye, dlib's indices (upper, lower) facing each other.
 _PAIRS = (((37, 41), (38, 40)), ((43, 47), (44, 46)))
-
-_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_HIGHLIGHT, _HIGHLIGHT))
-
-
-def _check(frame, points) -> np.ndarray:
-    if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8:
-        kind = frame.dtype if isinstance(frame, np.ndarray) else type(frame).__name__
-        raise InputError(f"the frame must be an RGB uint8 array, got {kind}")
-    if frame.ndim != 3 or frame.shape[2] != 3 or min(frame.shape[:2]) < 1:
-        raise InputError(f"the frame must have shape (H, W, 3), got {frame.shape}")
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 48:
-        raise InputError(
-            f"need dlib's 68 points (or more) as an (N, 2) array to correct the lids, "
-            f"got shape {pts.shape}"
-        )
-    bad = np.flatnonzero(~np.isfinite(pts[36:48]).all(axis=1))
-    if len(bad):
-        k = 36 + int(bad[0])
-        raise InputError(f"eye point {k} is not a finite number: ({pts[k, 0]}, {pts[k, 1]})")
-    return pts
 
 
 def _percentiles(values: np.ndarray, qs: tuple[float, ...]) -> list[float]:
@@ -130,23 +105,11 @@ def _row_percentile(a: np.ndarray, q: float) -> np.ndarray:
 
 def _aperture(grey: np.ndarray, contour: np.ndarray) -> float:
     """Open rows of one eye (its six dlib points) in a grey image, in eye widths (NaN: tiny)."""
-    c0, c1 = contour[0], contour[3]
-    width = float(np.linalg.norm(c1 - c0))
-    if width < _MIN_EYE_WIDTH:
+    made = eye_patch(grey, contour)
+    if made is None:
         return float("nan")
-    along = (c1 - c0) / width
-    a = (width / PATCH_EYE_WIDTH) * np.array([[along[0], -along[1]], [along[1], along[0]]])
-    pw = round(_PATCH_SIZE[0] * PATCH_EYE_WIDTH)
-    ph = round(_PATCH_SIZE[1] * PATCH_EYE_WIDTH)
-    t = contour.mean(axis=0) - a @ np.array([(pw - 1) / 2, (ph - 1) / 2])
-    patch = cv2.warpAffine(
-        grey,
-        np.hstack([a, t[:, None]]),
-        (pw, ph),
-        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    patch = cv2.morphologyEx(patch, cv2.MORPH_OPEN, _KERNEL)
+    patch = made[0]
+    pw = patch.shape[1]
     gx = np.abs(cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3))
     gy = np.abs(cv2.Sobel(patch, cv2.CV_32F, 0, 1, ksize=3))
     x0 = (pw - PATCH_EYE_WIDTH) / 2
@@ -188,7 +151,7 @@ def eye_apertures(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     >>> eye_apertures(frame, points).tolist()  # flat skin: no opening
     [0.0, 0.0]
     """
-    return _apertures(frame, _check(frame, points))
+    return _apertures(frame, check_eyes(frame, points, _PURPOSE, inside=False))
 
 
 def _apertures(frame: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -247,7 +210,7 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     >>> correct_lids(frame, points)[[37, 41], 1].round(2).tolist()
     [22.0, 22.0]
     """
-    pts = _check(frame, points)
+    pts = check_eyes(frame, points, _PURPOSE, inside=False)
     out = pts.copy()
     for eye, aperture in zip(EYES, _apertures(frame, pts), strict=True):
         if not np.isfinite(aperture):
