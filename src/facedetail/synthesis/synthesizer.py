@@ -437,6 +437,8 @@ class _MaskArrays:
 
     def __init__(self, model: ActorModel, arrays: _ModelArrays, feather: float) -> None:
         self.tile_masks = region_tile_masks(model.regions, feather)
+        # (R, G*G) float32, as matched's eq 10 kernel reads them every frame.
+        self.tile_masks_flat = self.tile_masks.reshape(len(self.tile_masks), -1).astype(np.float32)
         shapes = {*arrays.pyramid.band_shapes, arrays.chroma.shape[2:]}
         self.grids: dict[tuple[int, int], _BandGrid] = {
             s: _band_grid(self.tile_masks, model.canvas_shape, s, model.config.grid) for s in shapes
@@ -997,13 +999,11 @@ class Synthesizer:
         """
         m = self._model
         grid = m.config.grid
-        masks = self._masks.tile_masks  # (R, G, G)
         weights = np.ascontiguousarray(selection.weights, dtype=np.float32)  # (R, n)
         n, n_high = m.sigma.shape[:2]
         target = np.empty((n_high, grid * grid), np.float32)
         sigma = np.ascontiguousarray(m.sigma, dtype=np.float32).reshape(n, n_high, -1)
-        flat = np.ascontiguousarray(masks.reshape(len(masks), -1), dtype=np.float32)
-        _kernels._eq10_sigma_kernel(weights, flat, sigma, target)
+        _kernels._eq10_sigma_kernel(weights, self._masks.tile_masks_flat, sigma, target)
         target = target.reshape(n_high, grid, grid)
         current = np.empty((len(bands) - 1, grid, grid), np.float32)
         for f, band in enumerate(bands[:-1]):
