@@ -31,7 +31,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 from scipy.sparse.linalg import eigsh
-from sklearn.cluster import KMeans
 
 __all__ = [
     "CORRELATION_MODES",
@@ -304,6 +303,8 @@ def segment_regions(
         if k == 1:
             assign = np.zeros(n_tiles, dtype=int)
         else:
+            from sklearn.cluster import KMeans  # here: importing scikit-learn costs 1 s
+
             assign = KMeans(k, n_init=10, random_state=seed).fit_predict(feats)
         grid = np.full(face.shape, -1)
         grid[face] = assign
