@@ -248,6 +248,9 @@ def test_plan_holds_choices_and_follows_the_weights(clip_plan, synth, syn):
     assert (stiff.fade_step == 0).all()
     # The fades are exactly hold_choices' weights (kept as steps).
     raw = np.stack([synth.select(w, "auto").first for w in p.weights])
+    modes, first = synth.choices(p.weights[7], "auto")  # what the plan keeps of select
+    assert modes == synth.select(p.weights[7], "auto").modes == p.region_modes[7].tolist()
+    np.testing.assert_array_equal(first, raw[7])
     _, _, alpha = hold_choices(raw, p.animation.hold, p.animation.fade)
     assert alpha.max() > 0
     for t in range(N_FRAMES):

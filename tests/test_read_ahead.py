@@ -18,6 +18,7 @@ from facedetail.io import (
     frame_threads,
     map_ordered,
     read_ahead,
+    serial_kernels,
     terminate_on_signals,
     write_video,
 )
@@ -202,6 +203,30 @@ def test_map_ordered_raises_a_failure_where_its_result_was_due():
     with pytest.raises(RuntimeError, match="item 3 failed"):
         next(out)
     assert not [t for t in threading.enumerate() if t.name.startswith("frame")]
+
+
+def test_map_ordered_runs_its_initializer_in_every_worker_and_not_in_the_caller():
+    seen = []
+    lock = threading.Lock()
+
+    def note():
+        with lock:
+            seen.append(threading.current_thread().name)
+
+    got = list(map_ordered(lambda i: (i, threading.current_thread().name), range(8), 2, None, note))
+    assert [i for i, _ in got] == list(range(8))
+    assert len(seen) == len(set(seen)) <= 2 and set(seen) >= {name for _, name in got}
+    seen.clear()
+    assert list(map_ordered(abs, [-1, -2], 1, initializer=note)) == [1, 2] and seen == []
+
+
+def test_serial_kernels_sets_the_numba_threads_of_its_own_thread_only():
+    import numba
+
+    caller = numba.get_num_threads()
+    got = list(map_ordered(lambda _: numba.get_num_threads(), range(4), 2, None, serial_kernels))
+    assert got == [1, 1, 1, 1]
+    assert numba.get_num_threads() == caller
 
 
 def test_frame_threads_is_one_or_two_and_knows_the_layer_in_a_fresh_process():

@@ -677,12 +677,12 @@ def _render_span(
     from .animation import render
     from .composite import posed
     from .composite import side_by_side as beside
-    from .io import frame_threads, map_ordered
+    from .io import frame_threads, map_ordered, serial_kernels
 
     def one(t: int) -> np.ndarray:
         return posed(render(synth, plan, t), drive.pose[t], fill)
 
-    made = map_ordered(one, drive.span, frame_threads(threads))
+    made = map_ordered(one, drive.span, frame_threads(threads), initializer=serial_kernels)
     loop = made if progress is None else progress(made, "frames", total=len(drive.span))
     left = driver_frames(drive) if side_by_side else None
     try:

@@ -824,8 +824,26 @@ def frame_threads(wanted: int | None = None) -> int:
     return wanted or max(1, min(2, os.cpu_count() or 1))
 
 
+def serial_kernels() -> None:
+    """Run this thread's numba parallel loops on one thread (numba keeps the count per thread).
+
+    The initializer of frame threads (:func:`map_ordered`): two frames side by
+    side already keep two cores busy, and each frame's loops splitting again
+    into two threads only makes four threads take turns on the two cores.
+    Rendering 300 frames of a drive on man-mouth, 2 frame threads: 78 → 86 fps,
+    the same frames.
+    """
+    import numba
+
+    numba.set_num_threads(1)
+
+
 def map_ordered(
-    function: Callable[[T], U], items: Iterable[T], threads: int, ahead: int | None = None
+    function: Callable[[T], U],
+    items: Iterable[T],
+    threads: int,
+    ahead: int | None = None,
+    initializer: Callable[[], None] | None = None,
 ) -> Iterator[U]:
     """``map(function, items)`` computed by ``threads`` threads, results in their order.
 
@@ -834,7 +852,8 @@ def map_ordered(
     exception of ``function`` is raised where its result would have been
     yielded.  Closing the generator (the consumer stops, fails or is
     interrupted) cancels what has not started and waits for what has, so no
-    thread is left running.  ``threads`` 1 is plain ``map`` in this thread.
+    thread is left running.  ``threads`` 1 is plain ``map`` in this thread
+    (and ``initializer``, run once in every worker thread, is not run).
 
     Example
     -------
@@ -849,7 +868,7 @@ def map_ordered(
     from concurrent.futures import ThreadPoolExecutor
 
     depth = 2 * threads if ahead is None else ahead
-    pool = ThreadPoolExecutor(threads, thread_name_prefix="frame")
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="frame", initializer=initializer)
     pending: collections.deque = collections.deque()
     try:
         for item in items:

@@ -783,6 +783,26 @@ class Synthesizer:
         -------
         Selection
         """
+        modes, first = self.choices(weights, mode)
+        fade = np.zeros(first.shape, dtype=np.float32)
+        return Selection(weights, modes, self.group_of_band, first, first.copy(), fade)
+
+    def choices(self, weights: np.ndarray, mode: Mode) -> tuple[list[str], np.ndarray]:
+        """:meth:`select`'s region kinds and first choices alone, for many frames at once.
+
+        An animation's plan keeps only these of every frame (its own cross-fades
+        replace ``second`` and ``fade``), so it need not make three (Q, R, G, G)
+        arrays a frame: 1.2 MB a frame on man-mouth's 64 × 64 tiles, 1.2 GB for a
+        1008-frame drive.  The ``stats`` kernel releases the GIL, so frames can be
+        chosen in threads.
+
+        Returns
+        -------
+        modes : list of str
+            :attr:`Selection.modes`.
+        first : ndarray of int32, shape (Q, R, G, G)
+            :attr:`Selection.first`.
+        """
         modes = spec(mode).regions(weights, self._settings.auto_threshold)
         n_r, g = self.n_regions, self._model.config.grid
         top = weights.argmax(axis=1)
@@ -803,9 +823,7 @@ class Synthesizer:
                 groups,
                 first,
             )
-        first = first.reshape(n_groups, n_r, g, g)
-        fade = np.zeros(first.shape, dtype=np.float32)
-        return Selection(weights, modes, groups, first, first.copy(), fade)
+        return modes, first.reshape(n_groups, n_r, g, g)
 
     # ---------------------------------------------------------------- synthesis
     def _enhanced(self, region: int, proto: int) -> np.ndarray:
