@@ -17,7 +17,8 @@ machine, one after the other in one process:
   ``benchmarks/synthesis.py``);
 - the same at 1024², with 44 prototypes, and with the exact warp
   (``warp_step=1``), each as a ratio to the 480² default of the same mode;
-- one interactive edit: new target points to the JPEG bytes the studio sends;
+- one interactive edit: new target points to the JPEG bytes the studio sends (its
+  face box; the whole frame too);
 - ``Synthesizer`` construction (22 prototypes, 480², numba already compiled);
 - in subprocesses: resident memory of a process that loads the model and
   synthesizes every mode (peak ``VmHWM`` and current ``VmRSS``; not
@@ -45,7 +46,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 from synthesis import build, time_modes  # benchmarks/synthesis.py: same models, same stages
 
@@ -89,19 +89,38 @@ def _time_mode(synth, points, idx, mode):
 
 
 def _edit_ms(synth, points, idx):
-    """New target points to JPEG bytes (the studio's quality 90), median ms."""
+    """New target points to the JPEG bytes the studio sends, median ms.
+
+    What the studio's drag loop does for one edit (``StudioState.render`` with
+    ``crop``, the page's request): :func:`facedetail.studio.app.synthesize_checked`
+    (synthesis and the clamped regions), the model's face box cut out (outside
+    it the page shows the neutral frame it keeps) and the studio's JPEG at its
+    quality (``StudioLimits.jpeg_quality``).  ``edit_full_frame_jpeg_ms``: the same
+    with the whole frame encoded.  Both are timed after one pass over the same
+    frames (the studio's drags revisit nearby faces, so its caches are warm).
+    """
     import warnings
 
-    times = []
+    from facedetail.studio.app import StudioLimits, _encode, synthesize_checked
+
+    quality = StudioLimits().jpeg_quality
+    x0, y0, bw, bh = (int(v) for v in synth.model.box)
+    times: dict[bool, list[float]] = {True: [], False: []}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for k, i in enumerate([idx[0], *idx]):
-            t0 = time.perf_counter()
-            frame, _ = synth.synthesize(points[i], "auto")
-            cv2.imencode(".jpg", frame[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
-            if k:
-                times.append((time.perf_counter() - t0) * 1e3)
-    return round(float(np.median(times)), 2)
+        for crop in (None, True, False):  # a first pass that fills the caches, not timed
+            for i in idx:
+                t0 = time.perf_counter()
+                frame, _, _ = synthesize_checked(synth, points[i], "auto")
+                image = frame[y0 : y0 + bh, x0 : x0 + bw] if crop else frame
+                _encode(np.ascontiguousarray(image), "jpeg", quality)
+                if crop is not None:
+                    times[crop].append((time.perf_counter() - t0) * 1e3)
+    return {
+        "edit_to_jpeg_ms": round(float(np.median(times[True])), 2),
+        "edit_full_frame_jpeg_ms": round(float(np.median(times[False])), 2),
+        "face_box": [x0, y0, bw, bh],
+    }
 
 
 _MEMORY = """
@@ -213,7 +232,7 @@ def main() -> None:
     sbig = Synthesizer(big)
     res["1024"] = {m: _time_mode(sbig, big_points, idx[:15], m) for m in MODES}
     del sbig, big
-    res["edit_to_jpeg_ms"] = _edit_ms(synth, points, idx)
+    res.update(_edit_ms(synth, points, idx))
     if not args.skip_cli:
         res["memory"] = _memory(model_path, points[idx], work)
         npz = work / "track.npz"
