@@ -32,6 +32,47 @@ def test_steered_collapse_is_the_band_by_band_definition(shape, dtype):
         assert np.abs(fast - definition).max() <= tol * np.abs(definition).max()
 
 
+@pytest.mark.parametrize("shape", [(64, 64), (33, 47)])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_collapse_from_steered_sums_is_the_definition(shape, dtype):
+    """Arbitrary bands, some missing; the sums of a level with bands missing are the sums
+    of the bands given (zeros for the others), a level of None adds nothing."""
+    rng = np.random.default_rng(sum(shape))
+    pyr = SteerablePyramid(shape)
+    bands = [rng.normal(size=s).astype(dtype) for s in pyr.band_shapes]
+    tol = 1e-12 if dtype == np.float64 else 1e-5
+    sums = pyr.steered_sums(bands)
+    assert [x.shape for x in sums] == [(2, *pyr.band_shapes[4 + 4 * j]) for j in range(3)]
+    assert all(x.dtype == dtype for x in sums)
+    for no_h0, no_level, no_low in ((False, None, False), (True, 1, False), (False, 0, True)):
+        given = [None if no_h0 and f < 4 else b for f, b in enumerate(bands)]
+        level_sums: list = list(sums)
+        if no_level is not None:
+            level_sums[no_level] = None
+            for f in range(4 + 4 * no_level, 8 + 4 * no_level):
+                given[f] = None
+        if no_low:
+            given[-1] = None
+        fast = pyr.collapse_steered(given[:4], level_sums, given[-1])
+        definition = pyr._collapse_by_band(given)
+        assert fast.dtype == definition.dtype == dtype
+        assert np.abs(fast - definition).max() <= tol * np.abs(definition).max()
+
+
+def test_collapse_from_steered_sums_refuses_wrong_shapes():
+    pyr = SteerablePyramid((64, 64))
+    bands = pyr.decompose(np.zeros((64, 64)))
+    sums = pyr.steered_sums(bands)
+    with pytest.raises(ValueError, match="expected 17 bands"):
+        pyr.steered_sums(bands[:-1])
+    with pytest.raises(ValueError, match="expected 4 H0 bands and 3 levels"):
+        pyr.collapse_steered(bands[:4], sums[:2], bands[-1])
+    with pytest.raises(ValueError, match=r"sums of H2 have shape \(2, 64, 64\)"):
+        pyr.collapse_steered(bands[:4], [sums[0], sums[0], sums[2]], bands[-1])
+    with pytest.raises(ValueError, match="band H0/90 has shape"):
+        pyr.collapse_steered([bands[0], bands[8], bands[2], bands[3]], sums, bands[-1])
+
+
 def test_layout_follows_the_thesis():
     pyr = SteerablePyramid((96, 128))
     assert pyr.n_bands == 4 + 3 * 4 + 1

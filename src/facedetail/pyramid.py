@@ -111,6 +111,14 @@ def _steer_kernel(b0, b1, b2, b3, weights, cos_sum, sin_sum):  # pragma: no cove
             sin_sum[y, x] = s0 * v0 + s1 * v1 + s2 * v2 + s3 * v3
 
 
+def _add_sums(spec: np.ndarray, sums: np.ndarray, masks: tuple) -> None:
+    """``spec += F(cos sum) mask_cos + F(sin sum) mask_sin`` of one level's steered sums."""
+    for t in range(2):
+        f = sfft.rfft2(sums[t])
+        f *= masks[t]
+        spec += f
+
+
 def _add_steered(spec: np.ndarray, bands: list, masks: tuple, ftype: type) -> None:
     """``spec += Σ_k F(B_k) conj(mask_k)`` of one level's four bands, by two steered sums."""
     given = [(k, b) for k, b in enumerate(bands) if b is not None]
@@ -120,10 +128,7 @@ def _add_steered(spec: np.ndarray, bands: list, masks: tuple, ftype: type) -> No
         arrays = [np.ascontiguousarray(b, dtype=ftype) for b in bands]
         sums = np.empty((2, *arrays[0].shape), ftype)
         _steer_kernel(*arrays, _STEER.astype(ftype), sums[0], sums[1])
-        for t in range(2):
-            f = sfft.rfft2(sums[t])
-            f *= masks[t]
-            spec += f
+        _add_sums(spec, sums, masks)
         return
     for t in range(2):
         steered = None
@@ -330,27 +335,110 @@ class SteerablePyramid:
             band given is float32.
         """
         ftype = self._check_bands(bands)
+        return self._collapse(bands[:4], [bands[4 + 4 * j : 8 + 4 * j] for j in range(self.levels)],
+                              bands[-1], ftype)  # fmt: skip
+
+    def steered_sums(self, bands: list[np.ndarray]) -> list[np.ndarray]:
+        """Every band-pass level's two steered sums ``Σ_k cos θ_k B_k`` and ``Σ_k sin θ_k B_k``.
+
+        What :meth:`collapse` makes of a level's four bands before its Fourier
+        transforms (see there).  The sums are linear in the bands and need the
+        same weights at every pixel, so a masked blend or selection of the sums
+        is the sums of the blended or selected bands: a synthesizer can keep the
+        prototypes' sums and gather two planes a level instead of four.  H0 is
+        left out: its Nyquist row and column take single bands.
+
+        Parameters
+        ----------
+        bands : list of ndarray
+            All bands, as :meth:`decompose` gives them.
+
+        Returns
+        -------
+        list of ndarray, one per level H1, H2, ..., shape (2, h_j, w_j)
+            The cos and sin sums, in the bands' float type.
+
+        Example
+        -------
+        >>> import numpy as np
+        >>> pyr = SteerablePyramid((32, 32), levels=2)
+        >>> bands = pyr.decompose(np.random.default_rng(0).random((32, 32)))
+        >>> image = pyr.collapse_steered(bands[:4], pyr.steered_sums(bands), bands[-1])
+        >>> bool(np.allclose(image, pyr.collapse(bands)))
+        True
+        """
+        if len(bands) != self.n_bands:
+            raise ValueError(f"expected {self.n_bands} bands, got {len(bands)}")
+        out = []
+        for j in range(self.levels):
+            four = bands[4 + 4 * j : 8 + 4 * j]
+            ftype = np.float32 if all(b.dtype == np.float32 for b in four) else np.float64
+            arrays = [np.ascontiguousarray(b, dtype=ftype) for b in four]
+            sums = np.empty((2, *arrays[0].shape), ftype)
+            _steer_kernel(*arrays, _STEER.astype(ftype), sums[0], sums[1])
+            out.append(sums)
+        return out
+
+    def collapse_steered(
+        self,
+        h0: list[np.ndarray | None],
+        sums: list[np.ndarray | None],
+        low: np.ndarray | None,
+    ) -> np.ndarray:
+        """:meth:`collapse` from H0's four bands, every level's :meth:`steered_sums` and L.
+
+        The same image as :meth:`collapse` of the bands whose sums these are
+        (within float rounding: the sums are formed before the blend instead of
+        after), for two transforms fewer per level's blend.
+
+        Parameters
+        ----------
+        h0 : list of 4 ndarray or None
+            The H0 bands (None: zeros).
+        sums : list of ndarray (2, h_j, w_j) or None, one per level
+        low : ndarray or None
+            The lowest band.
+
+        Returns
+        -------
+        ndarray, shape (H, W)
+            float32 if every array given is float32, else float64.
+        """
+        if len(h0) != 4 or len(sums) != self.levels:
+            raise ValueError(f"expected 4 H0 bands and {self.levels} levels of sums")
+        for j, pair in enumerate(sums):
+            if pair is not None and pair.shape != (2, *self._levels[j].shape):
+                raise ValueError(f"sums of H{j + 1} have shape {pair.shape}")
+        given = [a for a in (*h0, *sums, low) if a is not None]
+        ftype = np.float32 if given and all(a.dtype == np.float32 for a in given) else np.float64
+        self._check_bands([*h0, *([None] * (4 * self.levels)), low])
+        return self._collapse(h0, sums, low, ftype)
+
+    def _collapse(self, h0: list, levels_in: list, low_band, ftype: type) -> np.ndarray:
+        """:meth:`collapse`; a level is four bands (a list) or its steered sums (an array)."""
         single = ftype == np.float32
         steered, lo0, nyquist, levels = self._steered(single)
         lowest = self._lowest_shape
         low = (
-            sfft.rfft2(np.asarray(bands[-1], dtype=ftype))
-            if bands[-1] is not None
+            sfft.rfft2(np.asarray(low_band, dtype=ftype))
+            if low_band is not None
             else np.zeros((lowest[0], lowest[1] // 2 + 1), np.complex64 if single else complex)
         )
-        offset = 4 + 4 * self.levels
         for j in range(self.levels - 1, -1, -1):
             shape = self._levels[j].shape
             masks, low_mask = levels[j]
             small = self._levels[j + 1].shape if j + 1 < self.levels else lowest
             acc = _pad(low, small, shape)
             acc *= low_mask
-            offset -= 4
-            _add_steered(acc, bands[offset : offset + 4], masks, ftype)
+            level = levels_in[j]
+            if isinstance(level, np.ndarray):
+                _add_sums(acc, np.asarray(level, dtype=ftype), masks)
+            elif level is not None:
+                _add_steered(acc, level, masks, ftype)
             low = acc
         spec = low * lo0
-        _add_steered(spec, bands[:4], steered, ftype)
-        _add_nyquist(spec, bands[:4], nyquist, self.shape, ftype)
+        _add_steered(spec, h0, steered, ftype)
+        _add_nyquist(spec, h0, nyquist, self.shape, ftype)
         return sfft.irfft2(spec, s=self.shape).astype(ftype, copy=False)
 
     def _check_bands(self, bands: list[np.ndarray | None]) -> type:

@@ -375,10 +375,26 @@ class _ModelArrays:
         for f, shape in enumerate(self.pyramid.band_shapes[:-1]):
             by_shape.setdefault(shape, []).append(f)
         self.bands_by_shape = {k: np.array(v) for k, v in by_shape.items()}
-        self.stacks_by_shape = {
-            k: np.ascontiguousarray(np.stack([stacks[f] for f in v]))
-            for k, v in self.bands_by_shape.items()
-        }
+        # Per resolution one array: the steered sums of its band-pass levels (two planes
+        # a level, SteerablePyramid.steered_sums), then its bands.  ``stacks_by_shape`` is
+        # the bands (the tail), ``steered_by_shape`` the sums and H0's bands (the head).
+        per_prototype = [self.pyramid.steered_sums([b[i] for b in stacks]) for i in range(n)]
+        sums = [  # per level (2, n, h, w)
+            np.stack([per_prototype[i][j] for i in range(n)], axis=1)
+            for j in range(self.pyramid.levels)
+        ]
+        self.stacks_by_shape = {}
+        self.steered_by_shape: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        for shape, members in self.bands_by_shape.items():
+            levels = [j for j in range(self.pyramid.levels) if 4 + 4 * j in members]
+            head = [sums[j][t] for j in levels for t in range(2)]
+            planes = np.ascontiguousarray(np.stack([*head, *(stacks[f] for f in members)]),
+                                          dtype=np.float32)  # fmt: skip
+            self.stacks_by_shape[shape] = planes[len(head) :]
+            h0 = [f for f in members if f < 4]
+            # Which band each plane of the head stands for (a sum: its level's first band).
+            plane_band = [4 + 4 * j for j in levels for _ in range(2)] + h0
+            self.steered_by_shape[shape] = (planes[: len(plane_band)], np.array(plane_band))
         for shape, members in self.bands_by_shape.items():  # views: no second copy
             for k, f in enumerate(members):
                 stacks[f] = self.stacks_by_shape[shape][k]
@@ -451,6 +467,20 @@ class _MaskArrays:
         self.support = [
             np.flatnonzero(ndimage.binary_dilation(t > 0).ravel()) for t in self.tile_masks
         ]
+
+
+def _place(planes: np.ndarray, plane_band: np.ndarray, h0: list, sums: list) -> None:
+    """Put the planes of a steered head (``_ModelArrays.steered_by_shape``) where they go:
+    an H0 band into ``h0``, a level's two sums (consecutive planes) into ``sums``."""
+    k = 0
+    while k < len(plane_band):
+        f = int(plane_band[k])
+        if f < 4:
+            h0[f] = planes[k]
+            k += 1
+        else:
+            sums[(f - 4) // 4] = planes[k : k + 2]
+            k += 2
 
 
 def _whole_face_blend(selection: Selection) -> bool:
@@ -836,12 +866,12 @@ class Synthesizer:
 
         def make() -> np.ndarray:
             pyr, grids = self._arrays.pyramid, self._masks.grids
-            bands: list[np.ndarray | None] = [
-                self._arrays.stacks[f][proto] * grids[s].dense[region]
-                for f, s in enumerate(pyr.band_shapes[:-1])
-            ]
-            bands.append(None)
-            return pyr.collapse(bands)
+            h0: list[np.ndarray | None] = [None] * 4
+            sums: list[np.ndarray | None] = [None] * pyr.levels
+            for shape, (planes, plane_band) in self._arrays.steered_by_shape.items():
+                masked = planes[:, proto] * grids[shape].dense[region]
+                _place(masked, plane_band, h0, sums)
+            return pyr.collapse_steered(h0, sums, None)
 
         return self._cache.get((region, proto), make)
 
@@ -862,6 +892,25 @@ class Synthesizer:
             return total
 
         return self._sums.get(key, make)
+
+    def _steered_bands(self, selection: Selection, skip: np.ndarray) -> tuple[list, list]:
+        """H0's selected bands and every level's selected steered sums, regions not in ``skip``.
+
+        What :meth:`_high_bands` gives, for :meth:`SteerablePyramid.collapse_steered`:
+        a level's four bands share their choice (``stats_group`` "tile" or
+        "level") and masks, so selecting the prototypes' steered sums is summing
+        the selected bands.  The full-resolution gather reads 6 planes a pixel
+        instead of 8, the others 2 instead of 4.
+        """
+        h0: list[np.ndarray | None] = [None] * 4
+        sums: list[np.ndarray | None] = [None] * self._arrays.pyramid.levels
+        for shape, (planes, plane_band) in self._arrays.steered_by_shape.items():
+            out = self._selected(
+                planes, selection.group_of_band[plane_band], self._masks.grids[shape], selection,
+                skip,
+            )  # fmt: skip
+            _place(out, plane_band, h0, sums)
+        return h0, sums
 
     def _high_bands(self, selection: Selection, skip: np.ndarray, bands: list) -> None:
         """Fill ``bands`` with the selected high bands of every region not in ``skip``."""
@@ -962,13 +1011,22 @@ class Synthesizer:
         lowest = pyr.band_shapes[-1]
         bands[-1] = self._blend(self._arrays.stacks[-1], self._masks.grids[lowest], w)
         clock.tick("low band")
-        if not skip.all():
-            self._high_bands(selection, skip, bands)
-            clock.tick("high bands")
-        if "matched" in selection.modes:
-            bands = self.match_sigma(bands, selection)
-            clock.tick("matched gain")
-        y = pyr.collapse(bands)
+        groups = selection.group_of_band.reshape(-1, 4)[1:]  # the band-pass levels' bands
+        if precollapse and "matched" not in selection.modes and (groups == groups[:, :1]).all():
+            h0: list[np.ndarray | None] = [None] * 4
+            sums: list[np.ndarray | None] = [None] * pyr.levels
+            if not skip.all():
+                h0, sums = self._steered_bands(selection, skip)
+                clock.tick("high bands")
+            y = pyr.collapse_steered(h0, sums, bands[-1])
+        else:
+            if not skip.all():
+                self._high_bands(selection, skip, bands)
+                clock.tick("high bands")
+            if "matched" in selection.modes:
+                bands = self.match_sigma(bands, selection)
+                clock.tick("matched gain")
+            y = pyr.collapse(bands)
         clock.tick("collapse")
         static_regions = np.flatnonzero(skip)
         if static_regions.size:
