@@ -561,8 +561,8 @@ class StudioState:
         src = self.synth.warp_map(target)
         warped = cv2.remap(
             self.canvas_labels,
-            src[..., 0],
-            src[..., 1],
+            src,
+            None,
             cv2.INTER_NEAREST,
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=0,

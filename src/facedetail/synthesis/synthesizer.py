@@ -1186,12 +1186,10 @@ class Synthesizer:
         clock.tick("compose")
         src = self.warp_map(target)
         clock.tick("warp map")
+        # The (H, W, 2) map as one argument: its x and y planes as two would be strided
+        # views, which OpenCV copies first (1.07 ms against 0.56 on man-mouth, same pixels).
         warped = cv2.remap(
-            rgb,
-            src[..., 0],
-            src[..., 1],
-            _CV2_INTERPOLATION[self.interpolation],
-            borderMode=cv2.BORDER_REPLICATE,
+            rgb, src, None, _CV2_INTERPOLATION[self.interpolation], borderMode=cv2.BORDER_REPLICATE
         )
         clock.tick("remap")
         frame = m.neutral_frame.copy()
