@@ -832,6 +832,12 @@ def serial_kernels() -> None:
     into two threads only makes four threads take turns on the two cores.
     Rendering 300 frames of a drive on man-mouth, 2 frame threads: 78 → 86 fps,
     the same frames.
+
+    Example
+    -------
+    >>> frames = map_ordered(abs, [-1, -2], threads=2, initializer=serial_kernels)
+    >>> list(frames)
+    [1, 2]
     """
     import numba
 

@@ -403,6 +403,15 @@ class SteerablePyramid:
         -------
         ndarray, shape (H, W)
             float32 if every array given is float32, else float64.
+
+        Example
+        -------
+        >>> import numpy as np
+        >>> pyr = SteerablePyramid((32, 32), levels=2)
+        >>> bands = pyr.decompose(np.random.default_rng(1).random((32, 32)))
+        >>> detail = pyr.collapse_steered(bands[:4], pyr.steered_sums(bands), None)
+        >>> bool(np.allclose(detail, pyr.collapse([*bands[:-1], None])))
+        True
         """
         if len(h0) != 4 or len(sums) != self.levels:
             raise ValueError(f"expected 4 H0 bands and {self.levels} levels of sums")

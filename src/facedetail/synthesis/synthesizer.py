@@ -832,6 +832,12 @@ class Synthesizer:
             :attr:`Selection.modes`.
         first : ndarray of int32, shape (Q, R, G, G)
             :attr:`Selection.first`.
+
+        Example
+        -------
+        >>> modes, first = synth.choices(weights, "auto")  # doctest: +SKIP
+        >>> (first == synth.select(weights, "auto").first).all()  # doctest: +SKIP
+        True
         """
         modes = spec(mode).regions(weights, self._settings.auto_threshold)
         n_r, g = self.n_regions, self._model.config.grid
