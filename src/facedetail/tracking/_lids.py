@@ -48,9 +48,12 @@ __all__ = [
     "EDGE_SOFTNESS",
     "EDGE_THRESHOLD",
     "LOWER_SHARE",
+    "REFLECTION_SOFTNESS",
+    "REFLECTION_THRESHOLD",
     "LidTracker",
     "correct_lids",
     "eye_apertures",
+    "eye_reflections",
 ]
 
 #: Least row strength (horizontal gradient over the lid edges' strength) counted as a row
@@ -64,6 +67,15 @@ EDGE_SOFTNESS = 0.35
 #: The lid gap allowed, per eye width of aperture counted (1, 1.3, 1.6 tried on the decide
 #: clips: 1.3 shuts shut eyes best, 0.04 of open at most, with the same correlation).
 APERTURE_SCALE = 1.3
+#: Reflection strength (:func:`eye_reflections`) at which an eye counts as seen open, half
+#: way up a ramp :data:`REFLECTION_SOFTNESS` wide.  Set between what the decide clips show
+#: (man-mouth and woman-eyes: shut eyes 0.01-0.12, 90th percentiles 0.04-0.12; open eyes
+#: 10th percentiles 0.64-0.73), at about twice the shut eyes' skin texture, so that weak,
+#: soft catchlights still count.
+REFLECTION_THRESHOLD = 0.25
+#: Width of the ramp around :data:`REFLECTION_THRESHOLD`: from 0.15 (closing as the
+#: aperture says) to 0.35 (dlib's lids kept).
+REFLECTION_SOFTNESS = 0.2
 #: How much of a lid pair's closing the lower lid does (in a blink the upper lid drops).
 LOWER_SHARE = 0.3
 #: Percentile over the columns of each row's horizontal gradient (the limbus spans a few
@@ -77,6 +89,11 @@ _COLUMNS = (0.15, 0.85)
 _PURPOSE = "to correct the lids"
 #: Upper and lower lid pairs of each eye, dlib's indices (upper, lower) facing each other.
 _PAIRS = (((37, 41), (38, 40)), ((43, 47), (44, 46)))
+
+
+def _ramp(x, threshold: float, width: float):
+    """0 below ``threshold - width / 2``, 1 above ``threshold + width / 2``, linear between."""
+    return np.clip((x - threshold) / width + 0.5, 0.0, 1.0)
 
 
 def _percentiles(values: np.ndarray, qs: tuple[float, ...]) -> list[float]:
@@ -103,21 +120,41 @@ def _row_percentile(a: np.ndarray, q: float) -> np.ndarray:
     return s[:, i] + (x - i) * (s[:, j] - s[:, i])
 
 
-def _aperture(grey: np.ndarray, contour: np.ndarray) -> float:
-    """Open rows of one eye (its six dlib points) in a grey image, in eye widths (NaN: tiny)."""
+def _measure(grey: np.ndarray, contour: np.ndarray) -> tuple[float, float]:
+    """Aperture (eye widths) and reflection strength of one eye (its six dlib points).
+
+    Both NaN for an eye too small to measure.
+    """
     made = eye_patch(grey, contour)
     if made is None:
-        return float("nan")
-    patch = made[0]
-    pw = patch.shape[1]
+        return float("nan"), float("nan")
+    patch, to_frame = made
+    ph, pw = patch.shape
     gx = np.abs(cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3))
     gy = np.abs(cv2.Sobel(patch, cv2.CV_32F, 0, 1, ksize=3))
     x0 = (pw - PATCH_EYE_WIDTH) / 2
     lo, hi = (int(x0 + f * PATCH_EYE_WIDTH) for f in _COLUMNS)
     lids = _percentiles(_row_percentile(gy[:, lo:hi], 50.0), (_LID_PERCENTILE,))[0]
     strength = _row_percentile(gx[:, lo:hi], _ROW_PERCENTILE) / max(lids, 1e-3)
-    rows = np.clip((strength - EDGE_THRESHOLD) / EDGE_SOFTNESS + 0.5, 0.0, 1.0)
-    return float(rows.sum() / PATCH_EYE_WIDTH)
+    aperture = float(_ramp(strength, EDGE_THRESHOLD, EDGE_SOFTNESS).sum() / PATCH_EYE_WIDTH)
+    # The reflections the patch's grey opening removed (a white top-hat): the same
+    # resampling without the opening, minus the opened patch, inside the eye outline.
+    raw = cv2.warpAffine(
+        grey,
+        to_frame,
+        (pw, ph),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    a, t = to_frame[:, :2], to_frame[:, 2]
+    local = (contour - t) @ np.linalg.inv(a).T
+    inside = np.zeros((ph, pw), np.uint8)
+    cv2.fillPoly(inside, [np.round(local * 16).astype(np.int32)], 1, shift=4)
+    if not inside.any():
+        return aperture, 0.0
+    tophat = float((raw - patch)[inside > 0].max())
+    skin = _percentiles(patch.ravel(), (50.0,))[0]
+    return aperture, tophat / max(skin, 1.0)
 
 
 def eye_apertures(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -151,11 +188,55 @@ def eye_apertures(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     >>> eye_apertures(frame, points).tolist()  # flat skin: no opening
     [0.0, 0.0]
     """
-    return _apertures(frame, check_eyes(frame, points, _PURPOSE, inside=False))
+    return _measures(frame, check_eyes(frame, points, _PURPOSE, inside=False))[:, 0]
 
 
-def _apertures(frame: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """:func:`eye_apertures` of checked input."""
+def eye_reflections(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """How bright the lights' reflections inside each eye outline are: (right, left).
+
+    The cornea and the tear film are wet and mirror the lights as small bright
+    spots (catchlights, and a line along the lower lid's margin); lid skin and
+    lashes are matt.  A reflection is what the eye patch's grey opening
+    (:func:`~facedetail.tracking._iris.eye_patch`, :data:`~facedetail.tracking._iris._HIGHLIGHT`
+    px at :data:`~facedetail.tracking._iris.PATCH_EYE_WIDTH` px per eye width) removes:
+    the brightest pixel of the unopened patch minus the opened one (a white top-hat)
+    inside the dlib outline, over the patch's median brightness (the skin around
+    the eye, so that it does not depend on the exposure).
+
+    Parameters
+    ----------
+    frame : ndarray, shape (H, W, 3), uint8
+        RGB frame.
+    points : ndarray, shape (N, 2)
+        dlib's 68 points (``N >= 48``).
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        0 where nothing in the outline is brighter than its surroundings (a shut eye
+        reads about 0.02-0.12 from the skin's texture on the clips, an open eye with a
+        catchlight 0.25-2); NaN for an eye under 6 px wide.
+
+    Raises
+    ------
+    InputError
+        As :func:`eye_apertures`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> frame = np.full((40, 60, 3), 100, np.uint8)
+    >>> frame[19:21, 24:26] = 200  # a 2 px catchlight, 100 grey levels over the skin
+    >>> points = np.zeros((68, 2))
+    >>> points[36:42] = points[42:48] = [[10, 20], [20, 15], [30, 15], [40, 20], [30, 25], [20, 25]]
+    >>> bool(eye_reflections(frame, points)[0] > 0.5)
+    True
+    """
+    return _measures(frame, check_eyes(frame, points, _PURPOSE, inside=False))[:, 1]
+
+
+def _measures(frame: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(2, 2): each eye's aperture and reflection strength, of checked input."""
     # Only the region around the eyes is made grey (the patches reach 0.8 eye widths out).
     eyes = pts[36:48]
     reach = 0.5 * max(float(np.ptp(eyes[:, 0])), 1.0)  # about 1.2 eye widths
@@ -171,7 +252,7 @@ def _apertures(frame: np.ndarray, pts: np.ndarray) -> np.ndarray:
     crop = np.ascontiguousarray(frame[y0:y1, x0:x1])
     grey = cv2.cvtColor(crop, cv2.COLOR_RGB2GRAY).astype(np.float32)
     offset = np.array([x0, y0], dtype=np.float64)
-    return np.array([_aperture(grey, pts[list(eye)] - offset) for eye in EYES])
+    return np.array([_measure(grey, pts[list(eye)] - offset) for eye in EYES])
 
 
 def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -183,6 +264,14 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     other until the gap is that (the upper lid ``1 - LOWER_SHARE``
     of the way); the corners and every other point stay.  An eye the image shows
     open as wide as dlib has it, or wider, is left as it is.
+
+    Rows without iris or sclera edges do not prove a shut eye: a lowered or
+    squinting eye's slit can show only the dark iris, or a pupil a few rows high,
+    and reads as shut.  A reflection of the lights does (:func:`eye_reflections`:
+    only the wet cornea and tear film mirror them), so the closing is scaled by
+    ``1 - open`` where ``open`` ramps from 0 to 1 as the reflection strength
+    passes :data:`REFLECTION_THRESHOLD` (:data:`REFLECTION_SOFTNESS` wide): an eye
+    with a clear catchlight keeps dlib's lids.
 
     Parameters
     ----------
@@ -212,8 +301,11 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     """
     pts = check_eyes(frame, points, _PURPOSE, inside=False)
     out = pts.copy()
-    for eye, aperture in zip(EYES, _apertures(frame, pts), strict=True):
+    for eye, (aperture, reflection) in zip(EYES, _measures(frame, pts), strict=True):
         if not np.isfinite(aperture):
+            continue
+        seen_open = _ramp(reflection, REFLECTION_THRESHOLD, REFLECTION_SOFTNESS)
+        if seen_open >= 1.0:
             continue
         c0, c1 = pts[eye[0]], pts[eye[3]]
         width = float(np.linalg.norm(c1 - c0))
@@ -224,7 +316,7 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
         allowed = APERTURE_SCALE * aperture
         if gap <= 0 or allowed >= gap:
             continue
-        keep = allowed / gap
+        keep = (allowed + seen_open * (gap - allowed)) / gap
         for up, lo in pairs:
             d = float((pts[lo] - pts[up]) @ across)
             if d <= 0:
