@@ -18,10 +18,17 @@ tracker facedetail does not use:
 - ``shut``: the frames where MediaPipe's opening is below :data:`SHUT` of its median
   (a shut eye), and the median dlib opening there as a fraction of dlib's median
   (``shut_opening``; MediaPipe's own is ``mediapipe_shut_opening``) and the frame numbers;
+- ``median``: the median opening over the clip (``mediapipe_median`` MediaPipe's); on a
+  clip whose eyes are shut or lowered for half its frames (woman-frown) it falls in the
+  gap between the open and the shut frames and moves a lot with a few frames, so also
+- ``open_median``: the median opening over the frames MediaPipe has open (above
+  :data:`OPEN` of its median; ``mediapipe_open_median``), and ``open_kept``: the 10th
+  percentile over those frames of this opening over dlib's (1: open eyes never narrowed);
 - ``ms_per_frame``: the time :func:`~facedetail.tracking.correct_lids` takes per frame
   (both eyes), median over the clip's frames.
 
-Tracks are cached in ``--cache`` (``tracks/CLIP.npz``, ``tracks-lids/CLIP.npz``);
+Tracks are cached in ``--cache`` (``tracks/CLIP.npz``, ``tracks-lids/CLIP.npz``; delete
+``tracks-lids`` after changing the correction);
 MediaPipe's landmarks are read from ``--mediapipe`` (``CLIP-N.npz`` of
 ``retarget.py``'s cache, N the clip's frame count) or computed and stored there.
 Prints one JSON object.
@@ -43,6 +50,8 @@ CLIPS = ("man-mouth", "woman-eyes", "man-pucker", "woman-frown")
 #: MediaPipe counts an eye as shut below this fraction of its clip's median opening
 #: (``retarget.py``'s BLINK).
 SHUT = 0.35
+#: MediaPipe counts an eye as open above this fraction of its clip's median opening.
+OPEN = 0.7
 _MP_EYES = (
     ((33, 133), (160, 159, 158), (144, 145, 153)),
     ((263, 362), (387, 386, 385), (373, 374, 380)),
@@ -60,18 +69,26 @@ def openings(points: np.ndarray, eyes) -> np.ndarray:
     return np.stack(out, 1)
 
 
-def compare(d: np.ndarray, m: np.ndarray) -> dict:
-    """Per eye: dlib openings ``d`` against MediaPipe's ``m``, (N, 2) each."""
+def compare(d: np.ndarray, m: np.ndarray, base: np.ndarray | None = None) -> dict:
+    """Per eye: dlib openings ``d`` against MediaPipe's ``m``, (N, 2) each.
+
+    ``base``: dlib's own openings, for ``open_kept`` (default ``d``).
+    """
+    base = d if base is None else base
     res = {}
     for e, name in enumerate(("eye_right", "eye_left")):
         ok = np.isfinite(d[:, e]) & np.isfinite(m[:, e])
-        dd, mm = d[ok, e], m[ok, e]
+        dd, mm, bb = d[ok, e], m[ok, e], base[ok, e]
         shut = mm < SHUT * np.median(mm)
+        wide = mm > OPEN * np.median(mm)
         res[name] = {
             "corr": round(float(np.corrcoef(dd, mm)[0, 1]), 3),
             "mad": round(float(np.abs(dd - mm).mean()), 4),
             "median": round(float(np.median(dd)), 3),
             "mediapipe_median": round(float(np.median(mm)), 3),
+            "open_median": round(float(np.median(dd[wide])), 3),
+            "mediapipe_open_median": round(float(np.median(mm[wide])), 3),
+            "open_kept": round(float(np.percentile(dd[wide] / bb[wide], 10)), 3),
             "shut_frames": np.flatnonzero(ok)[shut].tolist(),
             "shut_opening": (
                 round(float(np.median(dd[shut]) / np.median(dd)), 3) if shut.any() else None
@@ -136,9 +153,10 @@ def main(argv: list[str] | None = None) -> int:
         after = _track(clip, args.cache / "tracks-lids" / f"{clip.stem}.npz", lids=True)
         marks = _marks(clip, len(before.points), args.mediapipe)
         m = openings(marks, _MP_EYES)
+        d = openings(before.points, _D_EYES)
         result[clip.stem] = {
-            "before": compare(openings(before.points, _D_EYES), m),
-            "after": compare(openings(after.points, _D_EYES), m),
+            "before": compare(d, m),
+            "after": compare(openings(after.points, _D_EYES), m, base=d),
             "ms_per_frame": _timing(clip, before.points, before.found),
         }
         print(clip.stem, json.dumps(result[clip.stem]), file=sys.stderr)

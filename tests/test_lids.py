@@ -16,7 +16,13 @@ from facedetail.tracking import (
     eye_apertures,
     gaze_tracker,
 )
-from facedetail.tracking._lids import LOWER_SHARE
+from facedetail.tracking._lids import (
+    APERTURE_SCALE,
+    LOWER_SHARE,
+    REFLECTION_SOFTNESS,
+    REFLECTION_THRESHOLD,
+    eye_reflections,
+)
 
 WIDTH = 60
 #: A loose dlib outline of a level eye 60 px wide: lid gap 18 px (0.3 eye widths).
@@ -29,10 +35,13 @@ def gap(points: np.ndarray, first: int = 36) -> float:
     return float(((p[5, 1] - p[1, 1]) + (p[4, 1] - p[2, 1])) / 2 / (p[3, 0] - p[0, 0]))
 
 
-def eye_image(aperture: float) -> tuple[np.ndarray, np.ndarray]:
+def eye_image(aperture: float, sclera: int = 225) -> tuple[np.ndarray, np.ndarray]:
     """A drawn eye (skin, sclera, an iris disc, a lash line) opened ``aperture`` eye widths.
 
-    Both eyes of the returned points are the same loose outline, :data:`LOOSE_EYE`.
+    Both eyes of the returned points are the same loose outline, :data:`LOOSE_EYE`.  The
+    skin is 150 grey levels; a ``sclera`` brighter than the skin shows as bright slivers
+    between the iris and the lashes (:func:`eye_reflections` reads them), a dimmer one
+    (a shaded eye) does not.
     """
     h, w = 100, 140
     img = np.full((h, w), 150, np.float32)
@@ -46,7 +55,7 @@ def eye_image(aperture: float) -> tuple[np.ndarray, np.ndarray]:
         cv2.fillPoly(opening, [np.round(poly * 16).astype(np.int32)], 1, shift=4)
         iris = np.zeros((h, w), np.uint8)
         cv2.circle(iris, (60, 50), round(0.24 * WIDTH), 1, -1)
-        img[opening > 0] = 225
+        img[opening > 0] = sclera
         img[(opening > 0) & (iris > 0)] = 70
     lash = np.round(np.stack([x, up], 1) * 16).astype(np.int32)
     cv2.polylines(img, [lash], False, 60, 2, shift=4)
@@ -63,13 +72,74 @@ def test_an_open_eye_keeps_dlibs_lids():
     np.testing.assert_array_equal(correct_lids(frame, points), points)
 
 
+def seen_open(reflection: float) -> float:
+    """The share of the closing an eye's reflection strength takes back (0 to 1)."""
+    return float(np.clip((reflection - REFLECTION_THRESHOLD) / REFLECTION_SOFTNESS + 0.5, 0, 1))
+
+
+def with_spot(frame: np.ndarray, grey: int, x: int = 62, y: int = 49) -> np.ndarray:
+    """``frame`` with a 2x2 px spot of ``grey`` (a catchlight) at (x, y)."""
+    out = frame.copy()
+    out[y : y + 2, x : x + 2] = grey
+    return out
+
+
 @pytest.mark.parametrize("aperture", [0.17, 0.1])
-def test_a_narrowed_eye_closes_to_its_aperture(aperture):
-    frame, points = eye_image(aperture)
+def test_a_narrowed_eye_without_bright_details_closes_to_its_aperture(aperture):
+    frame, points = eye_image(aperture, sclera=110)  # a shaded eye: no catchlight, dim sclera
+    reflection = eye_reflections(frame, points)[0]
+    assert reflection < REFLECTION_THRESHOLD - REFLECTION_SOFTNESS / 2  # nothing vouches
     out = correct_lids(frame, points)
     assert gap(points) == pytest.approx(0.3)
-    assert gap(out) == pytest.approx(aperture, abs=0.03)
+    assert gap(out) == pytest.approx(APERTURE_SCALE * eye_apertures(frame, points)[0])
+    assert gap(out) < aperture
     assert gap(out, 42) == pytest.approx(gap(out))
+
+
+@pytest.mark.parametrize("aperture", [0.1, 0.17])
+def test_a_narrowed_eye_showing_bright_sclera_keeps_dlibs_lids(aperture):
+    frame, points = eye_image(aperture)  # sclera 225 > skin 150: bright slivers in the slit
+    assert APERTURE_SCALE * eye_apertures(frame, points)[0] < gap(points)  # it would close
+    assert eye_reflections(frame, points)[0] > REFLECTION_THRESHOLD + REFLECTION_SOFTNESS / 2
+    np.testing.assert_array_equal(correct_lids(frame, points), points)
+
+
+def test_a_catchlight_keeps_an_eye_that_reads_shut_open():
+    frame, points = eye_image(0.0)  # a lash line only
+    lit = with_spot(frame, 255)
+    assert APERTURE_SCALE * eye_apertures(lit, points)[0] < 0.02  # the rows read it shut
+    assert eye_reflections(lit, points)[0] > REFLECTION_THRESHOLD + REFLECTION_SOFTNESS / 2
+    np.testing.assert_array_equal(correct_lids(lit, points), points)
+
+
+def test_a_faint_spot_takes_back_part_of_the_closing():
+    frame, points = eye_image(0.0)
+    lit = with_spot(frame, 160)
+    share = seen_open(eye_reflections(lit, points)[0])
+    assert 0.2 < share < 0.8
+    out = correct_lids(lit, points)
+    # Aperture 0: the gap kept is the share taken back of dlib's 0.3.
+    assert gap(out) == pytest.approx(share * 0.3)
+    assert gap(out, 42) == pytest.approx(gap(out))
+
+
+def test_bright_things_that_are_no_reflection_do_not_stop_a_shut_eye_closing():
+    frame, points = eye_image(0.0)
+    outside = with_spot(frame, 255, x=60, y=20)  # a spot on the brow, outside the outline
+    broad = frame.copy()
+    broad[52:66] = 230  # a lit lower lid: bright skin wider than a highlight
+    for img in (outside, broad):
+        assert eye_reflections(img, points)[0] < REFLECTION_THRESHOLD - REFLECTION_SOFTNESS / 2
+        assert gap(correct_lids(img, points)) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_reflections_of_flat_skin_and_a_catchlight():
+    frame, points = eye_image(0.0)
+    assert eye_reflections(frame, points).tolist() == [0.0, 0.0]
+    flat = np.full_like(frame, 100)
+    lit = with_spot(flat, 200)  # 100 grey levels over skin of 100: about 1 after resampling
+    r = eye_reflections(lit, points)
+    assert r[0] == r[1] and 0.5 < r[0] <= 1.0
 
 
 def test_a_shut_eye_closes_to_a_line_the_upper_lid_dropping():
@@ -121,6 +191,10 @@ def test_bad_frames_and_points_are_refused():
     bad[44, 1] = np.nan
     with pytest.raises(InputError, match="eye point 44 is not a finite number"):
         eye_apertures(frame, bad)
+    with pytest.raises(InputError, match="eye point 44 is not a finite number"):
+        eye_reflections(frame, bad)
+    with pytest.raises(InputError, match=r"68 points .* to correct the lids, got shape \(47, 2\)"):
+        eye_reflections(frame, points[:47])
 
 
 def test_lid_tracker_needs_dlib68():
@@ -153,18 +227,27 @@ MAN_MOUTH_SHUT = (94, 95, 96, 186, 187)
 MAN_MOUTH_OPEN = (0, 40, 120, 200)
 
 
-@pytest.fixture(scope="module")
-def man_mouth():
+#: woman-frown (a confirm clip): frames where she looks down with lowered lids, her left
+#: eye a slit of dark iris (MediaPipe's opening 0.20-0.21 of the eye width, dlib's about
+#: the same) that shows no iris or sclera edge but a catchlight (/tmp PNGs in the report).
+WOMAN_FROWN_LOWERED = (66, 72, 79, 90)
+
+
+def tracked(clip: str, frames: tuple[int, ...]) -> dict:
+    """{frame: (RGB frame, dlib's points)} of a shared clip, each frame tracked on its own."""
     from facedetail.io import open_source
 
-    source = open_source(clip_path("man-mouth"))
+    source = open_source(clip_path(clip))
     tracker, out = DlibTracker(), {}
-    for k, frame in zip(
-        ALL := MAN_MOUTH_SHUT + MAN_MOUTH_OPEN, source.read(list(ALL)), strict=True
-    ):
+    for k, frame in zip(frames, source.read(list(frames)), strict=True):
         tracker.reset()  # each frame on its own, as the measurement in benchmarks/lids.py
         out[k] = (frame, tracker(frame))
     return out
+
+
+@pytest.fixture(scope="module")
+def man_mouth():
+    return tracked("man-mouth", MAN_MOUTH_SHUT + MAN_MOUTH_OPEN)
 
 
 def test_real_shut_eyes_come_out_shut(man_mouth):
@@ -182,6 +265,15 @@ def test_real_open_eyes_stay_open(man_mouth):
     for k in MAN_MOUTH_OPEN:
         frame, points = man_mouth[k]
         np.testing.assert_array_equal(correct_lids(frame, points), points)
+
+
+def test_real_lowered_eyes_with_a_catchlight_keep_dlibs_lids():
+    for k, (frame, points) in tracked("woman-frown", WOMAN_FROWN_LOWERED).items():
+        # The rows alone read the left eye shut ...
+        assert APERTURE_SCALE * eye_apertures(frame, points)[1] < 0.2 * gap_of(points, 42), k
+        # ... its catchlight says it is open, and dlib's lids stay.
+        assert eye_reflections(frame, points)[1] > REFLECTION_THRESHOLD + REFLECTION_SOFTNESS / 2
+        np.testing.assert_array_equal(correct_lids(frame, points)[42:48], points[42:48])
 
 
 def gap_of(points: np.ndarray, first: int) -> float:

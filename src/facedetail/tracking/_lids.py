@@ -147,14 +147,11 @@ def _measure(grey: np.ndarray, contour: np.ndarray) -> tuple[float, float]:
         borderMode=cv2.BORDER_REPLICATE,
     )
     a, t = to_frame[:, :2], to_frame[:, 2]
-    local = (contour - t) @ np.linalg.inv(a).T
+    local = (contour - t) @ a / np.linalg.det(a)  # a is a scaled rotation: inv(a) = a.T / det
     inside = np.zeros((ph, pw), np.uint8)
     cv2.fillPoly(inside, [np.round(local * 16).astype(np.int32)], 1, shift=4)
-    if not inside.any():
-        return aperture, 0.0
-    tophat = float((raw - patch)[inside > 0].max())
-    skin = _percentiles(patch.ravel(), (50.0,))[0]
-    return aperture, tophat / max(skin, 1.0)
+    tophat = cv2.minMaxLoc(cv2.subtract(raw, patch), inside)[1] if inside.any() else 0.0
+    return aperture, tophat / max(cv2.mean(patch)[0], 1.0)
 
 
 def eye_apertures(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -200,8 +197,8 @@ def eye_reflections(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     (:func:`~facedetail.tracking._iris.eye_patch`, :data:`~facedetail.tracking._iris._HIGHLIGHT`
     px at :data:`~facedetail.tracking._iris.PATCH_EYE_WIDTH` px per eye width) removes:
     the brightest pixel of the unopened patch minus the opened one (a white top-hat)
-    inside the dlib outline, over the patch's median brightness (the skin around
-    the eye, so that it does not depend on the exposure).
+    inside the dlib outline, over the patch's mean brightness (mostly the skin
+    around the eye, so that it does not depend on the exposure).
 
     Parameters
     ----------
