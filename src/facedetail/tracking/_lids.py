@@ -20,20 +20,39 @@ removed by a grey opening:
 2. the aperture is the number of rows whose strength passes
    :data:`EDGE_THRESHOLD`, counted softly (a ramp :data:`EDGE_SOFTNESS` wide,
    so that it changes smoothly with the image), in eye widths;
-3. dlib's lid gap (mean of its two upper-lower pairs) is only ever reduced,
-   to :data:`APERTURE_SCALE` times that aperture where that is smaller: the
-   count misses the rows next to the lids where the edges fade (so it reads
-   below the real gap of an open eye, hence the scale, and the correction never
-   opens an eye dlib has narrower).  The upper lid points move most, the lower
-   :data:`LOWER_SHARE` of the way, as in a blink; the corners stay.
+3. a missing row is no proof of a shut eye: a lowered or squinting eye's slit
+   can show only the dark iris, or a pupil a few rows high, and no edge across
+   (woman-frown looking down, man-pucker squinting; MediaPipe and dlib agree
+   they are open about 0.2 and 0.13 of the eye width).  What such an eye does
+   show is something bright and small inside its outline, brighter than what
+   is around it: a catchlight on the wet cornea, the tear film along the lower
+   lid, a sliver of sclera; lid skin and lashes are matt and the shut eyes of
+   all four clips show next to none (:func:`eye_reflections`: what the grey
+   opening removed, over the patch's mean brightness; shut 0.01-0.2, open with a
+   catchlight 0.25-2).  The stronger it is, the more of the closing is taken back,
+   all of it above :data:`REFLECTION_THRESHOLD` ``+ REFLECTION_SOFTNESS / 2``;
+4. dlib's lid gap (mean of its two upper-lower pairs) is only ever reduced,
+   to :data:`APERTURE_SCALE` times that aperture where that is smaller (less
+   what the reflection takes back): the count misses the rows next to the lids
+   where the edges fade (so it reads below the real gap of an open eye, hence
+   the scale, and the correction never opens an eye dlib has narrower).  The
+   upper lid points move most, the lower :data:`LOWER_SHARE` of the way, as in
+   a blink; the corners stay.
 
-The constants were chosen on man-mouth and woman-eyes against MediaPipe's lid
-gap (``benchmarks/lids.py``: correlation per eye 0.75/0.71 -> 0.87/0.85 on
-man-mouth, 0.98/0.98 -> 0.99/0.99 on woman-eyes) and checked on man-pucker
-(0.86/0.84 -> 0.89/0.90, shut eyes 0.45 -> 0.12 of open) and woman-frown, where it
-narrows open eyes (her dim, soft eyes show weak iris edges; correlation
-0.94/0.95 -> 0.89/0.92, median opening 0.24 -> 0.10): so the correction is off
-by default (:data:`facedetail.tracking.LIDS_DEFAULT`).
+The row constants were chosen on man-mouth and woman-eyes against MediaPipe's lid
+gap (``benchmarks/lids.py``) and checked on man-pucker and woman-frown, where
+they shut her lowered, open eyes (correlation 0.94/0.95 -> 0.89/0.92, median
+opening 0.24 -> 0.10 against MediaPipe's 0.21).  Her eye patches (dark iris
+slits with a catchlight, no edge across) gave the reflection rule; its ramp was
+placed on the decide clips' distributions (shut eyes up to 0.12 at the 90th
+percentile, open eyes 0.67 and more at the 10th) and is the same for every face.
+With it (correlation R/L with MediaPipe, dlib -> corrected): man-mouth
+0.75/0.71 -> 0.88/0.85, woman-eyes 0.98/0.98 -> 0.99/0.99, man-pucker
+0.86/0.84 -> 0.91/0.88, woman-frown 0.94/0.95 -> 0.96/0.97; shut eyes close
+(0.35-0.57 of the median opening -> 0.05-0.21) and open ones keep dlib's opening
+(median over MediaPipe's open frames within 1% of dlib's on all four).  Where no
+reflection shows, a lowered eye still reads shut: the rule fails safe only where
+the lights reach the eye.
 """
 
 from __future__ import annotations
@@ -68,10 +87,13 @@ EDGE_SOFTNESS = 0.35
 #: clips: 1.3 shuts shut eyes best, 0.04 of open at most, with the same correlation).
 APERTURE_SCALE = 1.3
 #: Reflection strength (:func:`eye_reflections`) at which an eye counts as seen open, half
-#: way up a ramp :data:`REFLECTION_SOFTNESS` wide.  Set between what the decide clips show
-#: (man-mouth and woman-eyes: shut eyes 0.01-0.12, 90th percentiles 0.04-0.12; open eyes
-#: 10th percentiles 0.64-0.73), at about twice the shut eyes' skin texture, so that weak,
-#: soft catchlights still count.
+#: way up a ramp :data:`REFLECTION_SOFTNESS` wide.  Placed on the decide clips (man-mouth,
+#: woman-eyes: shut eyes' 90th percentiles 0.04-0.12, open eyes' 10th percentiles
+#: 0.67-0.74) so that the ramp starts above the shut eyes' skin texture and is full well
+#: below the open eyes: about twice the texture, so that weak, soft catchlights count.
+#: The decide clips cannot tell 0.15-0.4 apart; woman-frown (a confirm clip, whose open
+#: eyes' 10th percentiles are 0.22-0.24) keeps her open eyes up to 0.3 and loses them
+#: again by 0.4 (``benchmarks/lids.py``).
 REFLECTION_THRESHOLD = 0.25
 #: Width of the ramp around :data:`REFLECTION_THRESHOLD`: from 0.15 (closing as the
 #: aperture says) to 0.35 (dlib's lids kept).
@@ -146,11 +168,11 @@ def _measure(grey: np.ndarray, contour: np.ndarray) -> tuple[float, float]:
         flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
         borderMode=cv2.BORDER_REPLICATE,
     )
-    a, t = to_frame[:, :2], to_frame[:, 2]
-    local = (contour - t) @ a / np.linalg.det(a)  # a is a scaled rotation: inv(a) = a.T / det
+    # The outline in patch pixels, with 4 fraction bits for fillPoly (an empty mask reads 0).
+    local = cv2.transform(contour[None].astype(np.float32), cv2.invertAffineTransform(to_frame))
     inside = np.zeros((ph, pw), np.uint8)
-    cv2.fillPoly(inside, [np.round(local * 16).astype(np.int32)], 1, shift=4)
-    tophat = cv2.minMaxLoc(cv2.subtract(raw, patch), inside)[1] if inside.any() else 0.0
+    cv2.fillPoly(inside, [np.rint(local[0] * 16).astype(np.int32)], 1, shift=4)
+    tophat = cv2.minMaxLoc(cv2.subtract(raw, patch), inside)[1]
     return aperture, tophat / max(cv2.mean(patch)[0], 1.0)
 
 
@@ -192,7 +214,8 @@ def eye_reflections(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     """How bright the lights' reflections inside each eye outline are: (right, left).
 
     The cornea and the tear film are wet and mirror the lights as small bright
-    spots (catchlights, and a line along the lower lid's margin); lid skin and
+    spots (catchlights, and a line along the lower lid's margin), and a slit of
+    sclera is a thin bright band between the dark lashes and iris; lid skin and
     lashes are matt.  A reflection is what the eye patch's grey opening
     (:func:`~facedetail.tracking._iris.eye_patch`, :data:`~facedetail.tracking._iris._HIGHLIGHT`
     px at :data:`~facedetail.tracking._iris.PATCH_EYE_WIDTH` px per eye width) removes:
@@ -210,9 +233,9 @@ def eye_reflections(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, shape (2,)
-        0 where nothing in the outline is brighter than its surroundings (a shut eye
-        reads about 0.02-0.12 from the skin's texture on the clips, an open eye with a
-        catchlight 0.25-2); NaN for an eye under 6 px wide.
+        0 where nothing in the outline is brighter than its surroundings; on the four
+        clips a shut eye reads 0.01-0.2 (the skin's texture), an open eye 0.22-2 (10th
+        to 90th percentiles); NaN for an eye under 6 px wide.
 
     Raises
     ------
