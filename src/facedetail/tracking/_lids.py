@@ -20,20 +20,39 @@ removed by a grey opening:
 2. the aperture is the number of rows whose strength passes
    :data:`EDGE_THRESHOLD`, counted softly (a ramp :data:`EDGE_SOFTNESS` wide,
    so that it changes smoothly with the image), in eye widths;
-3. dlib's lid gap (mean of its two upper-lower pairs) is only ever reduced,
-   to :data:`APERTURE_SCALE` times that aperture where that is smaller: the
-   count misses the rows next to the lids where the edges fade (so it reads
-   below the real gap of an open eye, hence the scale, and the correction never
-   opens an eye dlib has narrower).  The upper lid points move most, the lower
-   :data:`LOWER_SHARE` of the way, as in a blink; the corners stay.
+3. a missing row is no proof of a shut eye: a lowered or squinting eye's slit
+   can show only the dark iris, or a pupil a few rows high, and no edge across
+   (woman-frown looking down, man-pucker squinting; MediaPipe and dlib agree
+   they are open about 0.2 and 0.13 of the eye width).  What such an eye does
+   show is something bright and small inside its outline, brighter than what
+   is around it: a catchlight on the wet cornea, the tear film along the lower
+   lid, a sliver of sclera; lid skin and lashes are matt and the shut eyes of
+   all four clips show next to none (:func:`eye_reflections`: what the grey
+   opening removed, over the patch's mean brightness; shut 0.01-0.2, open with a
+   catchlight 0.25-2).  The stronger it is, the more of the closing is taken back,
+   all of it above :data:`REFLECTION_THRESHOLD` ``+ REFLECTION_SOFTNESS / 2``;
+4. dlib's lid gap (mean of its two upper-lower pairs) is only ever reduced,
+   to :data:`APERTURE_SCALE` times that aperture where that is smaller (less
+   what the reflection takes back): the count misses the rows next to the lids
+   where the edges fade (so it reads below the real gap of an open eye, hence
+   the scale, and the correction never opens an eye dlib has narrower).  The
+   upper lid points move most, the lower :data:`LOWER_SHARE` of the way, as in
+   a blink; the corners stay.
 
-The constants were chosen on man-mouth and woman-eyes against MediaPipe's lid
-gap (``benchmarks/lids.py``: correlation per eye 0.75/0.71 -> 0.87/0.85 on
-man-mouth, 0.98/0.98 -> 0.99/0.99 on woman-eyes) and checked on man-pucker
-(0.86/0.84 -> 0.89/0.90, shut eyes 0.45 -> 0.12 of open) and woman-frown, where it
-narrows open eyes (her dim, soft eyes show weak iris edges; correlation
-0.94/0.95 -> 0.89/0.92, median opening 0.24 -> 0.10): so the correction is off
-by default (:data:`facedetail.tracking.LIDS_DEFAULT`).
+The row constants were chosen on man-mouth and woman-eyes against MediaPipe's lid
+gap (``benchmarks/lids.py``) and checked on man-pucker and woman-frown, where
+they shut her lowered, open eyes (correlation 0.94/0.95 -> 0.89/0.92, median
+opening 0.24 -> 0.10 against MediaPipe's 0.21).  Her eye patches (dark iris
+slits with a catchlight, no edge across) gave the reflection rule; its ramp was
+placed on the decide clips' distributions (shut eyes up to 0.12 at the 90th
+percentile, open eyes 0.67 and more at the 10th) and is the same for every face.
+With it (correlation R/L with MediaPipe, dlib -> corrected): man-mouth
+0.75/0.71 -> 0.88/0.85, woman-eyes 0.98/0.98 -> 0.99/0.99, man-pucker
+0.86/0.84 -> 0.91/0.88, woman-frown 0.94/0.95 -> 0.96/0.97; shut eyes close
+(0.35-0.57 of the median opening -> 0.05-0.21) and open ones keep dlib's opening
+(median over MediaPipe's open frames within 1% of dlib's on all four).  Where no
+reflection shows, a lowered eye still reads shut: the rule fails safe only where
+the lights reach the eye.
 """
 
 from __future__ import annotations
@@ -48,9 +67,12 @@ __all__ = [
     "EDGE_SOFTNESS",
     "EDGE_THRESHOLD",
     "LOWER_SHARE",
+    "REFLECTION_SOFTNESS",
+    "REFLECTION_THRESHOLD",
     "LidTracker",
     "correct_lids",
     "eye_apertures",
+    "eye_reflections",
 ]
 
 #: Least row strength (horizontal gradient over the lid edges' strength) counted as a row
@@ -64,6 +86,18 @@ EDGE_SOFTNESS = 0.35
 #: The lid gap allowed, per eye width of aperture counted (1, 1.3, 1.6 tried on the decide
 #: clips: 1.3 shuts shut eyes best, 0.04 of open at most, with the same correlation).
 APERTURE_SCALE = 1.3
+#: Reflection strength (:func:`eye_reflections`) at which an eye counts as seen open, half
+#: way up a ramp :data:`REFLECTION_SOFTNESS` wide.  Placed on the decide clips (man-mouth,
+#: woman-eyes: shut eyes' 90th percentiles 0.04-0.12, open eyes' 10th percentiles
+#: 0.67-0.74) so that the ramp starts above the shut eyes' skin texture and is full well
+#: below the open eyes: about twice the texture, so that weak, soft catchlights count.
+#: The decide clips cannot tell 0.15-0.4 apart; woman-frown (a confirm clip, whose open
+#: eyes' 10th percentiles are 0.22-0.24) keeps her open eyes up to 0.3 and loses them
+#: again by 0.4 (``benchmarks/lids.py``).
+REFLECTION_THRESHOLD = 0.25
+#: Width of the ramp around :data:`REFLECTION_THRESHOLD`: from 0.15 (closing as the
+#: aperture says) to 0.35 (dlib's lids kept).
+REFLECTION_SOFTNESS = 0.2
 #: How much of a lid pair's closing the lower lid does (in a blink the upper lid drops).
 LOWER_SHARE = 0.3
 #: Percentile over the columns of each row's horizontal gradient (the limbus spans a few
@@ -77,6 +111,11 @@ _COLUMNS = (0.15, 0.85)
 _PURPOSE = "to correct the lids"
 #: Upper and lower lid pairs of each eye, dlib's indices (upper, lower) facing each other.
 _PAIRS = (((37, 41), (38, 40)), ((43, 47), (44, 46)))
+
+
+def _ramp(x, threshold: float, width: float):
+    """0 below ``threshold - width / 2``, 1 above ``threshold + width / 2``, linear between."""
+    return np.clip((x - threshold) / width + 0.5, 0.0, 1.0)
 
 
 def _percentiles(values: np.ndarray, qs: tuple[float, ...]) -> list[float]:
@@ -103,21 +142,38 @@ def _row_percentile(a: np.ndarray, q: float) -> np.ndarray:
     return s[:, i] + (x - i) * (s[:, j] - s[:, i])
 
 
-def _aperture(grey: np.ndarray, contour: np.ndarray) -> float:
-    """Open rows of one eye (its six dlib points) in a grey image, in eye widths (NaN: tiny)."""
+def _measure(grey: np.ndarray, contour: np.ndarray) -> tuple[float, float]:
+    """Aperture (eye widths) and reflection strength of one eye (its six dlib points).
+
+    Both NaN for an eye too small to measure.
+    """
     made = eye_patch(grey, contour)
     if made is None:
-        return float("nan")
-    patch = made[0]
-    pw = patch.shape[1]
+        return float("nan"), float("nan")
+    patch, to_frame = made
+    ph, pw = patch.shape
     gx = np.abs(cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3))
     gy = np.abs(cv2.Sobel(patch, cv2.CV_32F, 0, 1, ksize=3))
     x0 = (pw - PATCH_EYE_WIDTH) / 2
     lo, hi = (int(x0 + f * PATCH_EYE_WIDTH) for f in _COLUMNS)
     lids = _percentiles(_row_percentile(gy[:, lo:hi], 50.0), (_LID_PERCENTILE,))[0]
     strength = _row_percentile(gx[:, lo:hi], _ROW_PERCENTILE) / max(lids, 1e-3)
-    rows = np.clip((strength - EDGE_THRESHOLD) / EDGE_SOFTNESS + 0.5, 0.0, 1.0)
-    return float(rows.sum() / PATCH_EYE_WIDTH)
+    aperture = float(_ramp(strength, EDGE_THRESHOLD, EDGE_SOFTNESS).sum() / PATCH_EYE_WIDTH)
+    # The reflections the patch's grey opening removed (a white top-hat): the same
+    # resampling without the opening, minus the opened patch, inside the eye outline.
+    raw = cv2.warpAffine(
+        grey,
+        to_frame,
+        (pw, ph),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    # The outline in patch pixels, with 4 fraction bits for fillPoly (an empty mask reads 0).
+    local = cv2.transform(contour[None].astype(np.float32), cv2.invertAffineTransform(to_frame))
+    inside = np.zeros((ph, pw), np.uint8)
+    cv2.fillPoly(inside, [np.rint(local[0] * 16).astype(np.int32)], 1, shift=4)
+    tophat = cv2.minMaxLoc(cv2.subtract(raw, patch), inside)[1]
+    return aperture, tophat / max(cv2.mean(patch)[0], 1.0)
 
 
 def eye_apertures(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -151,11 +207,56 @@ def eye_apertures(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     >>> eye_apertures(frame, points).tolist()  # flat skin: no opening
     [0.0, 0.0]
     """
-    return _apertures(frame, check_eyes(frame, points, _PURPOSE, inside=False))
+    return _measures(frame, check_eyes(frame, points, _PURPOSE, inside=False))[:, 0]
 
 
-def _apertures(frame: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """:func:`eye_apertures` of checked input."""
+def eye_reflections(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """How bright the lights' reflections inside each eye outline are: (right, left).
+
+    The cornea and the tear film are wet and mirror the lights as small bright
+    spots (catchlights, and a line along the lower lid's margin), and a slit of
+    sclera is a thin bright band between the dark lashes and iris; lid skin and
+    lashes are matt.  A reflection is what the eye patch's grey opening
+    (:func:`~facedetail.tracking._iris.eye_patch`, :data:`~facedetail.tracking._iris._HIGHLIGHT`
+    px at :data:`~facedetail.tracking._iris.PATCH_EYE_WIDTH` px per eye width) removes:
+    the brightest pixel of the unopened patch minus the opened one (a white top-hat)
+    inside the dlib outline, over the patch's mean brightness (mostly the skin
+    around the eye, so that it does not depend on the exposure).
+
+    Parameters
+    ----------
+    frame : ndarray, shape (H, W, 3), uint8
+        RGB frame.
+    points : ndarray, shape (N, 2)
+        dlib's 68 points (``N >= 48``).
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        0 where nothing in the outline is brighter than its surroundings; on the four
+        clips a shut eye reads 0.01-0.2 (the skin's texture), an open eye 0.22-2 (10th
+        to 90th percentiles); NaN for an eye under 6 px wide.
+
+    Raises
+    ------
+    InputError
+        As :func:`eye_apertures`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> frame = np.full((40, 60, 3), 100, np.uint8)
+    >>> frame[19:21, 24:26] = 200  # a 2 px catchlight, 100 grey levels over the skin
+    >>> points = np.zeros((68, 2))
+    >>> points[36:42] = points[42:48] = [[10, 20], [20, 15], [30, 15], [40, 20], [30, 25], [20, 25]]
+    >>> bool(eye_reflections(frame, points)[0] > 0.5)
+    True
+    """
+    return _measures(frame, check_eyes(frame, points, _PURPOSE, inside=False))[:, 1]
+
+
+def _measures(frame: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(2, 2): each eye's aperture and reflection strength, of checked input."""
     # Only the region around the eyes is made grey (the patches reach 0.8 eye widths out).
     eyes = pts[36:48]
     reach = 0.5 * max(float(np.ptp(eyes[:, 0])), 1.0)  # about 1.2 eye widths
@@ -171,7 +272,7 @@ def _apertures(frame: np.ndarray, pts: np.ndarray) -> np.ndarray:
     crop = np.ascontiguousarray(frame[y0:y1, x0:x1])
     grey = cv2.cvtColor(crop, cv2.COLOR_RGB2GRAY).astype(np.float32)
     offset = np.array([x0, y0], dtype=np.float64)
-    return np.array([_aperture(grey, pts[list(eye)] - offset) for eye in EYES])
+    return np.array([_measure(grey, pts[list(eye)] - offset) for eye in EYES])
 
 
 def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -183,6 +284,14 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     other until the gap is that (the upper lid ``1 - LOWER_SHARE``
     of the way); the corners and every other point stay.  An eye the image shows
     open as wide as dlib has it, or wider, is left as it is.
+
+    Rows without iris or sclera edges do not prove a shut eye: a lowered or
+    squinting eye's slit can show only the dark iris, or a pupil a few rows high,
+    and reads as shut.  A reflection of the lights does (:func:`eye_reflections`:
+    only the wet cornea and tear film mirror them), so the closing is scaled by
+    ``1 - open`` where ``open`` ramps from 0 to 1 as the reflection strength
+    passes :data:`REFLECTION_THRESHOLD` (:data:`REFLECTION_SOFTNESS` wide): an eye
+    with a clear catchlight keeps dlib's lids.
 
     Parameters
     ----------
@@ -212,8 +321,11 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     """
     pts = check_eyes(frame, points, _PURPOSE, inside=False)
     out = pts.copy()
-    for eye, aperture in zip(EYES, _apertures(frame, pts), strict=True):
+    for eye, (aperture, reflection) in zip(EYES, _measures(frame, pts), strict=True):
         if not np.isfinite(aperture):
+            continue
+        seen_open = _ramp(reflection, REFLECTION_THRESHOLD, REFLECTION_SOFTNESS)
+        if seen_open >= 1.0:
             continue
         c0, c1 = pts[eye[0]], pts[eye[3]]
         width = float(np.linalg.norm(c1 - c0))
@@ -224,7 +336,7 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
         allowed = APERTURE_SCALE * aperture
         if gap <= 0 or allowed >= gap:
             continue
-        keep = allowed / gap
+        keep = (allowed + seen_open * (gap - allowed)) / gap
         for up, lo in pairs:
             d = float((pts[lo] - pts[up]) @ across)
             if d <= 0:
