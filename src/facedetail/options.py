@@ -53,8 +53,9 @@ def _lids_rows():
 
     text = (
         "where the eyelids are: dlib (its shape predictor's lids) or image (narrowed to the "
-        "opening the eye's image shows: a blink dlib leaves half open closes; dim, "
-        "low-contrast eyes can come out narrower than they are) "
+        "opening the eye's image shows: a blink dlib leaves half open closes; an eye that "
+        "shows a reflection of the lights or a slit of sclera keeps dlib's lids, a lowered "
+        "eye in shadow can still come out narrower) "
         f"(default {'image' if LIDS_DEFAULT else 'dlib'})"
     )
     return [("--lids", text, {"choices": ("dlib", "image")})]

@@ -28,7 +28,7 @@ from .._types import Progress, no_progress
 from ..errors import InputError
 from ._dlib import DlibTracker
 from ._iris import IrisTracker
-from ._lids import LidTracker, correct_lids, eye_apertures
+from ._lids import LidTracker, correct_lids, eye_apertures, eye_reflections
 from ._lips import uncross_lips
 from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smooth_track
 
@@ -47,6 +47,7 @@ __all__ = [
     "check_smooth",
     "correct_lids",
     "eye_apertures",
+    "eye_reflections",
     "gaze_tracker",
     "how_tracked",
     "inside_frame",
@@ -68,8 +69,12 @@ MAX_SMOOTH = 1000.0
 #: Whether ``track``, ``build`` and ``evaluate`` find the irises when ``--gaze`` is not given.
 GAZE_DEFAULT = False
 #: Whether tracking corrects dlib's lids from the image (:func:`correct_lids`) when not told:
-#: off, because on woman-frown it narrows open eyes (``benchmarks/lids.py``).
-LIDS_DEFAULT = False
+#: on.  Against MediaPipe's eye opening (``benchmarks/lids.py``) it raises the correlation
+#: over frames on all four clips (R/L: man-mouth .75/.71 -> .88/.85, woman-eyes .98/.98 ->
+#: .99/.99, man-pucker .86/.84 -> .91/.88, woman-frown .94/.95 -> .96/.97), closes shut eyes
+#: from about half of the median opening to 0.05-0.2 of it, and keeps open eyes open (median
+#: on open frames within 1 % of dlib's).  A lowered eye in shadow can still read narrower.
+LIDS_DEFAULT = True
 #: Whether tracking moves dlib's crossed inner lips together (:func:`uncross_lips`) when not
 #: told: on, because a real mouth cannot cross them and the warp mesh turns over there
 #: (``benchmarks/lips.py``: turned-over triangles 485 -> 10 on man-mouth, 196 -> 4 on
