@@ -61,10 +61,12 @@ import cv2
 import numpy as np
 from scipy.ndimage import map_coordinates
 
+from facedetail.alignment import rgb_to_ycc, warp_to_reference
 from facedetail.synthesis import Synthesizer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import independent
+from _face_parts import PART_NAMES, face_parts, part_errors
 
 # ------------------------------------------------------------------- warps
 WARPS = {"bn3": ("beier_neely", 3), "bn1": ("beier_neely", 1), "pwa": ("piecewise_affine", 3)}
@@ -122,9 +124,45 @@ def folded_triangles(ws: Warps, target: np.ndarray) -> int:
     return int((np.sign(signed(ref)) != np.sign(signed(tgt))).sum())
 
 
+def perfect_canvas(model, frame: np.ndarray, points: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The real frame in the reference geometry, aligned as the build aligns a prototype.
+
+    Rendered onto the frame's own points it is what a perfect texture would give: what is
+    left is the warp's round trip (folds, resampling) and the paste, not the synthesis.
+    """
+    rgb, _ = warp_to_reference(
+        frame,
+        target,
+        model.reference,
+        model.segments,
+        model.pose_similarity(points),
+        model.box,
+        model.config.warp,
+        model.config.interpolation,
+        align=model.config.align,
+    )
+    return rgb_to_ycc(rgb)
+
+
+def part_px(lm: np.ndarray, real: np.ndarray, parts: dict[str, np.ndarray]) -> np.ndarray:
+    """Per-part mean distance (px) after the similarity fitted on all 478 points (as
+    ``landmark_px``, so the parts' point-weighted mean is ``landmark_px``)."""
+    return part_errors(independent.align(lm, real), real, parts)
+
+
+def part_table(rows: list[np.ndarray]) -> dict[str, float]:
+    mean = np.mean(rows, axis=0)
+    return {k: round(float(v), 3) for k, v in zip(PART_NAMES, mean, strict=True)}
+
+
 # ------------------------------------------------------------------ measure
 def measure_model(
-    path: str, n_frames: int, modes: list[str], warps: list[str], save: Path | None
+    path: str,
+    n_frames: int,
+    modes: list[str],
+    warps: list[str],
+    save: Path | None,
+    dump: Path | None = None,
 ) -> dict:
     from facedetail.evaluation import held_out_frames
     from facedetail.io import open_source
@@ -167,14 +205,32 @@ def measure_model(
                 for warp in warps:  # Synthesizer.render as it is (it makes its map again)
                     images.append(ws.lib[warp].render(canvas, target))
                     keys.append((k, mode, warp))
+            perfect = perfect_canvas(model, real[k], pts, target)
+            for warp in warps:
+                images.append(ws.lib[warp].render(perfect, target))
+                keys.append((k, "perfect_texture", warp))
+                images.append(ws.lib[warp].render(model.images[0], target))
+                keys.append((k, "neutral_warped", warp))
     t_synth = time.perf_counter() - t0
     marks = independent.track(images)
+    if dump is not None:  # every tracked face, for looking into without tracking again
+        dump.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            dump / f"{Path(path).stem}.marks.npz",
+            marks=marks,
+            frames=np.asarray(frames_idx),
+            keys=np.array([f"{k}|{mode}|{warp}" for k, mode, warp in keys]),
+            points=np.asarray([track.points[t] for t in frames_idx]),
+        )
     n = len(frames_idx)
     mr, ms, mn, msyn = marks[:n], marks[n : 2 * n], marks[2 * n], marks[2 * n + 1 :]
     ms = ms - np.array([2.0, 1.0])
 
     ok = ~np.isnan(mr).any(axis=(1, 2))
     self_all = [independent.landmark_error(ms[i], mr[i]) for i in range(n) if ok[i]]
+    parts = face_parts(mn if not np.isnan(mn).any() else mr[np.flatnonzero(ok)[0]])
+    self_parts = [part_px(ms[i], mr[i], parts) for i in range(n) if ok[i]]
+    neutral_parts = [part_px(mn, mr[i], parts) for i in range(n) if ok[i]]
     self_raw = [float(np.linalg.norm(ms[i] - mr[i], axis=1).mean()) for i in range(n) if ok[i]]
     neutral = [independent.landmark_error(mn, mr[i]) for i in range(n) if ok[i]]
     real_open = np.array([independent.mouth_opening(mr[i]) if ok[i] else np.nan for i in range(n)])
@@ -189,12 +245,13 @@ def measure_model(
     lost = 0
     for (k, mode, warp), lm in zip(keys, msyn, strict=True):
         rec = per.setdefault(
-            (mode, warp), {"all": [], "stable": [], "mouth": [], "px": [], "wide": []}
+            (mode, warp), {"all": [], "stable": [], "mouth": [], "px": [], "wide": [], "parts": []}
         )
         if not ok[k] or np.isnan(lm).any():
             lost += 1
             continue
         rec["all"].append(independent.landmark_error(lm, mr[k]))
+        rec["parts"].append(part_px(lm, mr[k], parts))
         rec["stable"].append(independent.landmark_error(lm, mr[k], "stable"))
         if open_frames[k]:
             op = independent.mouth_opening(independent.align(lm, mr[k]))
@@ -218,9 +275,11 @@ def measure_model(
             "mouth_err_pct_wide": round(100 * float(np.mean(np.abs(rec["wide"]))), 1),
             "mouth_signed_pct_wide": round(100 * float(np.mean(rec["wide"])), 1),
             "mouth_signed_px_per_open_frame": [round(float(v), 2) for v in rec["px"]],
+            "part_px": part_table(rec["parts"]),
         }
     if save is not None:
         _save(save, Path(path).stem, frames_idx, real, images[2 * n + 1 :], keys, real_open)
+    floors = {name: results.pop(name) for name in ("perfect_texture", "neutral_warped")}
     return {
         "model": str(path),
         "clip": model.source,
@@ -233,7 +292,24 @@ def measure_model(
         "self_mouth_err_pct": round(100 * float(np.mean(self_mouth)), 1),
         "goal_px": round(1.5 * self_px, 3),
         "neutral_px": round(float(np.mean(neutral)), 3),
+        "part_points": {k: len(parts[k]) for k in PART_NAMES},
+        "self_part_px": part_table(self_parts),
+        "neutral_part_px": part_table(neutral_parts),
         "results": results,
+        "perfect_texture": {
+            w: {
+                k: floors["perfect_texture"][w][k]
+                for k in ("landmark_px", "part_px", "mouth_err_pct_wide")
+            }
+            for w in warps
+        },
+        "neutral_warped": {
+            w: {
+                k: floors["neutral_warped"][w][k]
+                for k in ("landmark_px", "part_px", "mouth_err_pct_wide")
+            }
+            for w in warps
+        },
         "warp_point_miss_px": {w: round(float(np.mean(v)), 3) for w, v in misses.items()},
         "warp_point_miss_px_median": {w: round(float(np.median(v)), 3) for w, v in misses.items()},
         "warp_seconds": {w: round(float(np.median(v)), 3) for w, v in seconds.items()},
@@ -262,6 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--modes", nargs="+", default=["auto", "blend"])
     ap.add_argument("--warps", nargs="+", default=list(WARPS), choices=list(WARPS))
     ap.add_argument("--save", type=Path, default=None)
+    ap.add_argument("--dump", type=Path, default=None, help="folder for the tracked landmarks")
     args = ap.parse_args(argv)
     reason = independent.skip_reason()
     if reason:
@@ -269,7 +346,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out = {"warps": args.warps, "models": []}
     for path in args.models:
-        out["models"].append(measure_model(path, args.frames, args.modes, args.warps, args.save))
+        out["models"].append(
+            measure_model(path, args.frames, args.modes, args.warps, args.save, args.dump)
+        )
         print(json.dumps(out["models"][-1]), file=sys.stderr, flush=True)
     print(json.dumps(out, indent=1))
     return 0
