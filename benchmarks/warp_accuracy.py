@@ -22,7 +22,20 @@ face mesh (``independent.py``) and compared:
   ratio of two near-zero gaps;
 - ``self_px``: MediaPipe's own disagreement: the real frame moved by (2, 1) px
   and tracked again, error after undoing the move (the floor); ``neutral_px``:
-  the model's neutral frame against each real frame (doing nothing).
+  the model's neutral frame against each real frame (doing nothing);
+- ``part_px`` (per result), ``self_part_px``, ``neutral_part_px``: the same mean
+  distance over each face part's points (``_face_parts.py``: MediaPipe's
+  ``FACEMESH_*`` lips, eyes with irises, brows, nose, face oval as ``contour``,
+  and the skin between them split into ``forehead``, ``mouth_surround`` and
+  ``cheeks``; ``part_points`` their sizes), after the one similarity fitted on all
+  478 points, so the point-weighted mean of the parts is ``landmark_px``;
+- two floors, per warp, with their ``landmark_px``, ``part_px`` and
+  ``mouth_err_pct_wide``: ``perfect_texture``, the real frame itself aligned to the
+  reference geometry as the build aligns a prototype (the model's own ``align``)
+  and rendered back onto its points as a synthesized canvas is, so what is left is
+  the warp's round trip (folds, resampling), the face alpha and the paste, not the
+  synthesis; ``neutral_warped``, the neutral prototype's canvas rendered onto the
+  frame's points (the warp with no expression texture).
 
 Warps (each maps every output pixel to the reference geometry, as
 ``Synthesizer.warp_map`` does; the frames are ``Synthesizer.render``'s):
@@ -42,7 +55,9 @@ by 3.5 px (an S-shaped fold, ``docs/measurements.md``) where neither library war
 one better number (woman-frown's wide-open mouths, ``bn+tps`` 10.6 %) Beier–Neely matches.
 So they were dropped.
 
-``--warps`` picks some of them (default all).  ``ratio_to_self`` is
+``--warps`` picks some of them (default all); ``--dump DIR`` writes every tracked face
+(``NAME.marks.npz``: real, shifted, neutral, then one per ``keys`` entry) for looking into
+without tracking again.  ``ratio_to_self`` is
 ``landmark_px / self_px``; issue 13's goal is at most 1.5.
 
 Prints one JSON object; ``{"skipped": reason}`` when the MediaPipe venv is missing.
