@@ -34,8 +34,14 @@ face mesh (``independent.py``) and compared:
   reference geometry as the build aligns a prototype (the model's own ``align``)
   and rendered back onto its points as a synthesized canvas is, so what is left is
   the warp's round trip (folds, resampling), the face alpha and the paste, not the
-  synthesis; ``neutral_warped``, the neutral prototype's canvas rendered onto the
-  frame's points (the warp with no expression texture).
+  synthesis; ``round_trip``, that aligned frame warped back by the warp's map and put
+  in its canvas box of the real frame moved to the neutral's head position (the warp's
+  round trip alone: no face alpha, no neutral frame around the face);
+  ``neutral_warped``, the neutral prototype's canvas rendered onto the frame's points
+  (the warp with no expression texture).  So ``round_trip - self`` is what the warp
+  loses, ``perfect_texture - round_trip`` what the face alpha and the paste into the
+  neutral frame lose, ``landmark_px - perfect_texture`` what the synthesized texture
+  loses.
 
 Warps (each maps every output pixel to the reference geometry, as
 ``Synthesizer.warp_map`` does; the frames are ``Synthesizer.render``'s):
@@ -139,11 +145,13 @@ def folded_triangles(ws: Warps, target: np.ndarray) -> int:
     return int((np.sign(signed(ref)) != np.sign(signed(tgt))).sum())
 
 
-def perfect_canvas(model, frame: np.ndarray, points: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """The real frame in the reference geometry, aligned as the build aligns a prototype.
+def aligned_real(model, frame: np.ndarray, points: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The real frame in the reference geometry (RGB 0..1), aligned as the build aligns a
+    prototype.
 
-    Rendered onto the frame's own points it is what a perfect texture would give: what is
-    left is the warp's round trip (folds, resampling) and the paste, not the synthesis.
+    As a canvas, rendered onto the frame's own points, it is what a perfect texture would
+    give: what is left is the warp's round trip (folds, resampling), the face alpha and the
+    paste, not the synthesis.
     """
     rgb, _ = warp_to_reference(
         frame,
@@ -156,7 +164,34 @@ def perfect_canvas(model, frame: np.ndarray, points: np.ndarray, target: np.ndar
         model.config.interpolation,
         align=model.config.align,
     )
-    return rgb_to_ycc(rgb)
+    return rgb
+
+
+FLOORS = ("perfect_texture", "round_trip", "neutral_warped")
+"""The rows that are not synthesized frames (``measure_model``'s ``keys``)."""
+
+_CV2 = {"bicubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4, "bilinear": cv2.INTER_LINEAR}
+
+
+def round_trip(synth, frame: np.ndarray, points: np.ndarray, target, rgb) -> np.ndarray:
+    """The real frame in the neutral's head position with its canvas box replaced by
+    :func:`aligned_real` warped back by ``synth.warp_map``: the warp's round trip alone,
+    no face alpha, no neutral frame around the face."""
+    m = synth.model
+    posed = cv2.warpAffine(
+        frame,
+        m.pose_similarity(points),
+        frame.shape[1::-1],
+        flags=cv2.INTER_CUBIC,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    src = synth.warp_map(target)
+    face = cv2.remap(
+        rgb, src[..., 0], src[..., 1], _CV2[synth.interpolation], borderMode=cv2.BORDER_REPLICATE
+    )
+    x0, y0, bw, bh = m.box
+    posed[y0 : y0 + bh, x0 : x0 + bw] = np.round(np.clip(face, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return posed
 
 
 def part_px(lm: np.ndarray, real: np.ndarray, parts: dict[str, np.ndarray]) -> np.ndarray:
@@ -220,10 +255,13 @@ def measure_model(
                 for warp in warps:  # Synthesizer.render as it is (it makes its map again)
                     images.append(ws.lib[warp].render(canvas, target))
                     keys.append((k, mode, warp))
-            perfect = perfect_canvas(model, real[k], pts, target)
+            rgb = aligned_real(model, real[k], pts, target)
+            perfect = rgb_to_ycc(rgb)
             for warp in warps:
                 images.append(ws.lib[warp].render(perfect, target))
                 keys.append((k, "perfect_texture", warp))
+                images.append(round_trip(ws.lib[warp], real[k], pts, target, rgb))
+                keys.append((k, "round_trip", warp))
                 images.append(ws.lib[warp].render(model.images[0], target))
                 keys.append((k, "neutral_warped", warp))
     t_synth = time.perf_counter() - t0
@@ -294,7 +332,7 @@ def measure_model(
         }
     if save is not None:
         _save(save, Path(path).stem, frames_idx, real, images[2 * n + 1 :], keys, real_open)
-    floors = {name: results.pop(name) for name in ("perfect_texture", "neutral_warped")}
+    floors = {name: results.pop(name) for name in FLOORS}
     return {
         "model": str(path),
         "clip": model.source,
@@ -311,19 +349,14 @@ def measure_model(
         "self_part_px": part_table(self_parts),
         "neutral_part_px": part_table(neutral_parts),
         "results": results,
-        "perfect_texture": {
-            w: {
-                k: floors["perfect_texture"][w][k]
-                for k in ("landmark_px", "part_px", "mouth_err_pct_wide")
+        **{
+            floor: {
+                w: {
+                    k: floors[floor][w][k] for k in ("landmark_px", "part_px", "mouth_err_pct_wide")
+                }
+                for w in warps
             }
-            for w in warps
-        },
-        "neutral_warped": {
-            w: {
-                k: floors["neutral_warped"][w][k]
-                for k in ("landmark_px", "part_px", "mouth_err_pct_wide")
-            }
-            for w in warps
+            for floor in FLOORS
         },
         "warp_point_miss_px": {w: round(float(np.mean(v)), 3) for w, v in misses.items()},
         "warp_point_miss_px_median": {w: round(float(np.median(v)), 3) for w, v in misses.items()},
