@@ -21,31 +21,12 @@ triangulation (of the target) is the mesh's.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
-from typing import Literal
 
 import numba
 import numpy as np
-from scipy.interpolate import RBFInterpolator
-from scipy.spatial import ConvexHull, Delaunay, cKDTree
+from scipy.spatial import Delaunay
 
-__all__ = [
-    "REFINE",
-    "Mesh",
-    "mesh",
-    "piecewise_affine_map",
-    "piecewise_affine_map_reference",
-]
-
-Refine = Literal["none", "tps"]
-REFINE: tuple[Refine, ...] = ("none", "tps")
-"""How :func:`mesh` fills the gaps the control points leave: not at all, or with extra
-vertices that a thin-plate spline through the points moves."""
-
-SPACING = 0.1
-"""Extra vertices (``refine="tps"``): a square grid of this step, as a fraction of the
-square root of the points' hull area, kept where the nearest point is at least one step
-away."""
+__all__ = ["Mesh", "mesh", "piecewise_affine_map", "piecewise_affine_map_reference"]
 
 RING_PER_SIDE = 4
 """Ring points per canvas side (corners included once): they pin the border, as
@@ -65,38 +46,18 @@ class Mesh:
     ring : ndarray, shape (K, 2)
         The border points, appended after the control points.
     triangles : ndarray of int, shape (T, 3)
-        Vertex indices into :meth:`vertices` (the points, the extra vertices, the ring).
-    extra_weights : ndarray, shape (E, P)
-        The extra vertices of a shape are ``extra_weights @ points`` (E = 0 when
-        the mesh is not refined).
+        Vertex indices into ``concatenate([points, ring])``.
     """
 
-    def __init__(
-        self,
-        shape: tuple[int, int],
-        ring: np.ndarray,
-        triangles: np.ndarray,
-        extra_weights: np.ndarray | None = None,
-    ) -> None:
+    def __init__(self, shape: tuple[int, int], ring: np.ndarray, triangles: np.ndarray) -> None:
         self.shape = (int(shape[0]), int(shape[1]))
         self.ring = ring
         self.triangles = triangles
-        self.extra_weights = (
-            np.zeros((0, 0)) if extra_weights is None else np.ascontiguousarray(extra_weights)
-        )
         self.identity = _identity(self.shape)  # copied per map: no per-frame grid building
 
     def vertices(self, points: np.ndarray) -> np.ndarray:
-        """The mesh's vertices for a shape: its points, the extra vertices, then the ring."""
-        points = np.asarray(points, dtype=np.float64)
-        e = self.extra_weights
-        if not len(e):
-            return np.concatenate([points, self.ring])
-        if len(points) != e.shape[1]:
-            raise ValueError(
-                f"the mesh has {e.shape[1]} control points, the points give {len(points)}"
-            )
-        return np.concatenate([points, e @ points, self.ring])
+        """The mesh's vertices for a shape: its points, then the ring."""
+        return np.concatenate([np.asarray(points, dtype=np.float64), self.ring])
 
 
 def _ring(shape: tuple[int, int]) -> np.ndarray:
@@ -106,48 +67,7 @@ def _ring(shape: tuple[int, int]) -> np.ndarray:
     return np.concatenate([c0 + t[:, None] * (c1 - c0) for c0, c1 in itertools.pairwise(corners)])
 
 
-def _gap_vertices(reference: np.ndarray) -> np.ndarray:
-    """Grid points inside the points' hull, at least one grid step from every point."""
-    hull = Delaunay(reference)
-    lo, hi = reference.min(0), reference.max(0)
-    area = ConvexHull(reference).volume  # in 2-D, the area
-    step = SPACING * np.sqrt(area)
-    xs = np.arange(lo[0] + step / 2, hi[0], step)
-    ys = np.arange(lo[1] + step / 2, hi[1], step)
-    grid = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
-    far = cKDTree(reference).query(grid)[0] >= 0.6 * step
-    return grid[far & (hull.find_simplex(grid) >= 0)]
-
-
-def tps_weights(reference: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Matrix ``W`` (len(at), P) with ``W @ points`` the thin-plate spline through
-    ``reference -> points`` evaluated at ``at`` (linear in the points, so fitted once)."""
-    reference = np.asarray(reference, dtype=np.float64)
-    eye = np.eye(len(reference))
-    return RBFInterpolator(reference, eye, kernel="thin_plate_spline", degree=1)(at)
-
-
-def curve_weights(n_points: int, curves: Sequence[Sequence[int]]) -> np.ndarray:
-    """Matrix ``W`` (E, P): ``W @ points`` the midpoints of every closed curve's segments on
-    its uniform Catmull-Rom spline, ``(-p0 + 9 p1 + 9 p2 - p3) / 16`` for the segment
-    ``p1 p2`` between neighbours ``p0`` and ``p3``."""
-    rows = []
-    for curve in curves:
-        c = list(curve)
-        for k in range(len(c)):
-            row = np.zeros(n_points)
-            for offset, w in ((-1, -1.0), (0, 9.0), (1, 9.0), (2, -1.0)):
-                row[c[(k + offset) % len(c)]] += w / 16.0
-            rows.append(row)
-    return np.array(rows).reshape(-1, n_points)
-
-
-def mesh(
-    reference: np.ndarray,
-    shape: tuple[int, int],
-    refine: Refine = "none",
-    curves: Sequence[Sequence[int]] = (),
-) -> Mesh:
+def mesh(reference: np.ndarray, shape: tuple[int, int]) -> Mesh:
     """Delaunay triangulation of the reference points and the canvas's border ring.
 
     Parameters
@@ -156,17 +76,6 @@ def mesh(
         Reference points, canvas coordinates ``(x, y)``.
     shape : tuple of int
         ``(height, width)`` of the canvas.
-    refine : {"none", "tps"}
-        ``"tps"`` adds vertices where the points leave big triangles (cheeks,
-        chin, forehead): a grid (:data:`SPACING`) inside the points' hull, kept
-        where no point is near.  A shape moves them by the thin-plate spline
-        through the point displacements, so the map stays exact at the points
-        and bends smoothly inside what were single affine triangles.
-    curves : sequence of index sequences
-        Closed contours (the lips, say) whose segments get a vertex at their
-        Catmull-Rom midpoint (:func:`curve_weights`): a contour then bends
-        between its points as a smooth curve through them would, rather than
-        along the chord.
 
     Returns
     -------
@@ -179,32 +88,9 @@ def mesh(
     >>> m.triangles.shape[1], len(m.ring)
     (3, 16)
     """
-    if refine not in REFINE:
-        raise ValueError(f"refine must be one of {', '.join(REFINE)}, got {refine!r}")
-    reference = np.asarray(reference, dtype=np.float64)
     ring = _ring(shape)
-    weights = curve_weights(len(reference), curves)
-    extra = weights @ reference
-    if refine == "tps":
-        grid = _gap_vertices(reference)
-        weights = np.concatenate([tps_weights(reference, grid), weights])
-        extra = np.concatenate([grid, extra])  # the grid exactly: Delaunay sees no rounding
-    while True:  # an extra vertex that shares a triangle with the fixed ring goes
-        tri = Delaunay(np.concatenate([reference, extra, ring]))
-        n, e = len(reference), len(extra)
-        on_ring = (tri.simplices >= n + e).any(axis=1)
-        near = np.unique(tri.simplices[on_ring])
-        near = near[(near >= n) & (near < n + e)] - n
-        if not len(near):
-            break
-        weights = np.delete(weights, near, axis=0)
-        extra = np.delete(extra, near, axis=0)
-    return Mesh(
-        shape,
-        ring,
-        np.ascontiguousarray(tri.simplices, dtype=np.int64),
-        weights if len(weights) else None,
-    )
+    tri = Delaunay(np.concatenate([np.asarray(reference, dtype=np.float64), ring]))
+    return Mesh(shape, ring, np.ascontiguousarray(tri.simplices, dtype=np.int64))
 
 
 @numba.njit(cache=True, nogil=True)
