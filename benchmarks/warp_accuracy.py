@@ -61,6 +61,14 @@ by 3.5 px (an S-shaped fold, ``docs/measurements.md``) where neither library war
 one better number (woman-frown's wide-open mouths, ``bn+tps`` 10.6 %) Beier–Neely matches.
 So they were dropped.
 
+Two refinements of the mesh were measured too (commit 9863a96, models rebuilt with each,
+24 frames, mode ``auto``; landmark px plain / thin-plate-spline gap vertices / Catmull-Rom
+lip-contour midpoints): man-mouth 0.825 / 0.878 / 0.821, man-pucker 0.576 / 0.598 / 0.582,
+woman-eyes 0.601 / 0.593 / 0.601, woman-frown 1.935 / 1.872 / 1.884 (on 48 frames man-mouth
+0.837 / 0.882 and man-pucker 0.584 / 0.607 for the spline).  The spline's vertices brought
+``neutral_warped`` down (man-mouth 1.96 to 1.89) but the synthesis up; the lip midpoints
+changed nothing but doubled the folded triangles.  Neither was kept.
+
 ``--warps`` picks some of them (default all); ``--dump DIR`` writes every tracked face
 (``NAME.marks.npz``: real, shifted, neutral, then one per ``keys`` entry) for looking into
 without tracking again.  ``ratio_to_self`` is
