@@ -22,7 +22,26 @@ face mesh (``independent.py``) and compared:
   ratio of two near-zero gaps;
 - ``self_px``: MediaPipe's own disagreement: the real frame moved by (2, 1) px
   and tracked again, error after undoing the move (the floor); ``neutral_px``:
-  the model's neutral frame against each real frame (doing nothing).
+  the model's neutral frame against each real frame (doing nothing);
+- ``part_px`` (per result), ``self_part_px``, ``neutral_part_px``: the same mean
+  distance over each face part's points (``_face_parts.py``: MediaPipe's
+  ``FACEMESH_*`` lips, eyes with irises, brows, nose, face oval as ``contour``,
+  and the skin between them split into ``forehead``, ``mouth_surround`` and
+  ``cheeks``; ``part_points`` their sizes), after the one similarity fitted on all
+  478 points, so the point-weighted mean of the parts is ``landmark_px``;
+- two floors, per warp, with their ``landmark_px``, ``part_px`` and
+  ``mouth_err_pct_wide``: ``perfect_texture``, the real frame itself aligned to the
+  reference geometry as the build aligns a prototype (the model's own ``align``)
+  and rendered back onto its points as a synthesized canvas is, so what is left is
+  the warp's round trip (folds, resampling), the face alpha and the paste, not the
+  synthesis; ``round_trip``, that aligned frame warped back by the warp's map and put
+  in its canvas box of the real frame moved to the neutral's head position (the warp's
+  round trip alone: no face alpha, no neutral frame around the face);
+  ``neutral_warped``, the neutral prototype's canvas rendered onto the frame's points
+  (the warp with no expression texture).  So ``round_trip - self`` is what the warp
+  loses, ``perfect_texture - round_trip`` what the face alpha and the paste into the
+  neutral frame lose, ``landmark_px - perfect_texture`` what the synthesized texture
+  loses.
 
 Warps (each maps every output pixel to the reference geometry, as
 ``Synthesizer.warp_map`` does; the frames are ``Synthesizer.render``'s):
@@ -42,7 +61,17 @@ by 3.5 px (an S-shaped fold, ``docs/measurements.md``) where neither library war
 one better number (woman-frown's wide-open mouths, ``bn+tps`` 10.6 %) Beier–Neely matches.
 So they were dropped.
 
-``--warps`` picks some of them (default all).  ``ratio_to_self`` is
+Two refinements of the mesh were measured too (commit 9863a96, models rebuilt with each,
+24 frames, mode ``auto``; landmark px plain / thin-plate-spline gap vertices / Catmull-Rom
+lip-contour midpoints): man-mouth 0.825 / 0.878 / 0.821, man-pucker 0.576 / 0.598 / 0.582,
+woman-eyes 0.601 / 0.593 / 0.601, woman-frown 1.935 / 1.872 / 1.884 (on 48 frames man-mouth
+0.837 / 0.882 and man-pucker 0.584 / 0.607 for the spline).  The spline's vertices brought
+``neutral_warped`` down (man-mouth 1.96 to 1.89) but the synthesis up; the lip midpoints
+changed nothing but doubled the folded triangles.  Neither was kept.
+
+``--warps`` picks some of them (default all); ``--dump DIR`` writes every tracked face
+(``NAME.marks.npz``: real, shifted, neutral, then one per ``keys`` entry) for looking into
+without tracking again.  ``ratio_to_self`` is
 ``landmark_px / self_px``; issue 13's goal is at most 1.5.
 
 Prints one JSON object; ``{"skipped": reason}`` when the MediaPipe venv is missing.
@@ -61,10 +90,12 @@ import cv2
 import numpy as np
 from scipy.ndimage import map_coordinates
 
+from facedetail.alignment import rgb_to_ycc, warp_to_reference
 from facedetail.synthesis import Synthesizer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import independent
+from _face_parts import PART_NAMES, face_parts, part_errors
 
 # ------------------------------------------------------------------- warps
 WARPS = {"bn3": ("beier_neely", 3), "bn1": ("beier_neely", 1), "pwa": ("piecewise_affine", 3)}
@@ -122,9 +153,74 @@ def folded_triangles(ws: Warps, target: np.ndarray) -> int:
     return int((np.sign(signed(ref)) != np.sign(signed(tgt))).sum())
 
 
+def aligned_real(model, frame: np.ndarray, points: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The real frame in the reference geometry (RGB 0..1), aligned as the build aligns a
+    prototype.
+
+    As a canvas, rendered onto the frame's own points, it is what a perfect texture would
+    give: what is left is the warp's round trip (folds, resampling), the face alpha and the
+    paste, not the synthesis.
+    """
+    rgb, _ = warp_to_reference(
+        frame,
+        target,
+        model.reference,
+        model.segments,
+        model.pose_similarity(points),
+        model.box,
+        model.config.warp,
+        model.config.interpolation,
+        align=model.config.align,
+    )
+    return rgb
+
+
+FLOORS = ("perfect_texture", "round_trip", "neutral_warped")
+"""The rows that are not synthesized frames (``measure_model``'s ``keys``)."""
+
+_CV2 = {"bicubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4, "bilinear": cv2.INTER_LINEAR}
+
+
+def round_trip(synth, frame: np.ndarray, points: np.ndarray, target, rgb) -> np.ndarray:
+    """The real frame in the neutral's head position with its canvas box replaced by
+    :func:`aligned_real` warped back by ``synth.warp_map``: the warp's round trip alone,
+    no face alpha, no neutral frame around the face."""
+    m = synth.model
+    posed = cv2.warpAffine(
+        frame,
+        m.pose_similarity(points),
+        frame.shape[1::-1],
+        flags=cv2.INTER_CUBIC,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    src = synth.warp_map(target)
+    face = cv2.remap(
+        rgb, src[..., 0], src[..., 1], _CV2[synth.interpolation], borderMode=cv2.BORDER_REPLICATE
+    )
+    x0, y0, bw, bh = m.box
+    posed[y0 : y0 + bh, x0 : x0 + bw] = np.round(np.clip(face, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return posed
+
+
+def part_px(lm: np.ndarray, real: np.ndarray, parts: dict[str, np.ndarray]) -> np.ndarray:
+    """Per-part mean distance (px) after the similarity fitted on all 478 points (as
+    ``landmark_px``, so the parts' point-weighted mean is ``landmark_px``)."""
+    return part_errors(independent.align(lm, real), real, parts)
+
+
+def part_table(rows: list[np.ndarray]) -> dict[str, float]:
+    mean = np.mean(rows, axis=0)
+    return {k: round(float(v), 3) for k, v in zip(PART_NAMES, mean, strict=True)}
+
+
 # ------------------------------------------------------------------ measure
 def measure_model(
-    path: str, n_frames: int, modes: list[str], warps: list[str], save: Path | None
+    path: str,
+    n_frames: int,
+    modes: list[str],
+    warps: list[str],
+    save: Path | None,
+    dump: Path | None = None,
 ) -> dict:
     from facedetail.evaluation import held_out_frames
     from facedetail.io import open_source
@@ -167,14 +263,35 @@ def measure_model(
                 for warp in warps:  # Synthesizer.render as it is (it makes its map again)
                     images.append(ws.lib[warp].render(canvas, target))
                     keys.append((k, mode, warp))
+            rgb = aligned_real(model, real[k], pts, target)
+            perfect = rgb_to_ycc(rgb)
+            for warp in warps:
+                images.append(ws.lib[warp].render(perfect, target))
+                keys.append((k, "perfect_texture", warp))
+                images.append(round_trip(ws.lib[warp], real[k], pts, target, rgb))
+                keys.append((k, "round_trip", warp))
+                images.append(ws.lib[warp].render(model.images[0], target))
+                keys.append((k, "neutral_warped", warp))
     t_synth = time.perf_counter() - t0
     marks = independent.track(images)
+    if dump is not None:  # every tracked face, for looking into without tracking again
+        dump.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            dump / f"{Path(path).stem}.marks.npz",
+            marks=marks,
+            frames=np.asarray(frames_idx),
+            keys=np.array([f"{k}|{mode}|{warp}" for k, mode, warp in keys]),
+            points=np.asarray([track.points[t] for t in frames_idx]),
+        )
     n = len(frames_idx)
     mr, ms, mn, msyn = marks[:n], marks[n : 2 * n], marks[2 * n], marks[2 * n + 1 :]
     ms = ms - np.array([2.0, 1.0])
 
     ok = ~np.isnan(mr).any(axis=(1, 2))
     self_all = [independent.landmark_error(ms[i], mr[i]) for i in range(n) if ok[i]]
+    parts = face_parts(mn if not np.isnan(mn).any() else mr[np.flatnonzero(ok)[0]])
+    self_parts = [part_px(ms[i], mr[i], parts) for i in range(n) if ok[i]]
+    neutral_parts = [part_px(mn, mr[i], parts) for i in range(n) if ok[i]]
     self_raw = [float(np.linalg.norm(ms[i] - mr[i], axis=1).mean()) for i in range(n) if ok[i]]
     neutral = [independent.landmark_error(mn, mr[i]) for i in range(n) if ok[i]]
     real_open = np.array([independent.mouth_opening(mr[i]) if ok[i] else np.nan for i in range(n)])
@@ -189,12 +306,13 @@ def measure_model(
     lost = 0
     for (k, mode, warp), lm in zip(keys, msyn, strict=True):
         rec = per.setdefault(
-            (mode, warp), {"all": [], "stable": [], "mouth": [], "px": [], "wide": []}
+            (mode, warp), {"all": [], "stable": [], "mouth": [], "px": [], "wide": [], "parts": []}
         )
         if not ok[k] or np.isnan(lm).any():
             lost += 1
             continue
         rec["all"].append(independent.landmark_error(lm, mr[k]))
+        rec["parts"].append(part_px(lm, mr[k], parts))
         rec["stable"].append(independent.landmark_error(lm, mr[k], "stable"))
         if open_frames[k]:
             op = independent.mouth_opening(independent.align(lm, mr[k]))
@@ -218,9 +336,11 @@ def measure_model(
             "mouth_err_pct_wide": round(100 * float(np.mean(np.abs(rec["wide"]))), 1),
             "mouth_signed_pct_wide": round(100 * float(np.mean(rec["wide"])), 1),
             "mouth_signed_px_per_open_frame": [round(float(v), 2) for v in rec["px"]],
+            "part_px": part_table(rec["parts"]),
         }
     if save is not None:
         _save(save, Path(path).stem, frames_idx, real, images[2 * n + 1 :], keys, real_open)
+    floors = {name: results.pop(name) for name in FLOORS}
     return {
         "model": str(path),
         "clip": model.source,
@@ -233,7 +353,19 @@ def measure_model(
         "self_mouth_err_pct": round(100 * float(np.mean(self_mouth)), 1),
         "goal_px": round(1.5 * self_px, 3),
         "neutral_px": round(float(np.mean(neutral)), 3),
+        "part_points": {k: len(parts[k]) for k in PART_NAMES},
+        "self_part_px": part_table(self_parts),
+        "neutral_part_px": part_table(neutral_parts),
         "results": results,
+        **{
+            floor: {
+                w: {
+                    k: floors[floor][w][k] for k in ("landmark_px", "part_px", "mouth_err_pct_wide")
+                }
+                for w in warps
+            }
+            for floor in FLOORS
+        },
         "warp_point_miss_px": {w: round(float(np.mean(v)), 3) for w, v in misses.items()},
         "warp_point_miss_px_median": {w: round(float(np.median(v)), 3) for w, v in misses.items()},
         "warp_seconds": {w: round(float(np.median(v)), 3) for w, v in seconds.items()},
@@ -262,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--modes", nargs="+", default=["auto", "blend"])
     ap.add_argument("--warps", nargs="+", default=list(WARPS), choices=list(WARPS))
     ap.add_argument("--save", type=Path, default=None)
+    ap.add_argument("--dump", type=Path, default=None, help="folder for the tracked landmarks")
     args = ap.parse_args(argv)
     reason = independent.skip_reason()
     if reason:
@@ -269,7 +402,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out = {"warps": args.warps, "models": []}
     for path in args.models:
-        out["models"].append(measure_model(path, args.frames, args.modes, args.warps, args.save))
+        out["models"].append(
+            measure_model(path, args.frames, args.modes, args.warps, args.save, args.dump)
+        )
         print(json.dumps(out["models"][-1]), file=sys.stderr, flush=True)
     print(json.dumps(out, indent=1))
     return 0
