@@ -95,30 +95,36 @@ def _edit_ms(synth, points, idx):
     ``crop``, the page's request): :func:`facedetail.studio.app.synthesize_checked`
     (synthesis and the clamped regions), the model's face box cut out (outside
     it the page shows the neutral frame it keeps) and the studio's JPEG at its
-    quality (``StudioLimits.jpeg_quality``).  ``edit_full_frame_jpeg_ms``: the same
-    with the whole frame encoded.  Both are timed after one pass over the same
-    frames (the studio's drags revisit nearby faces, so its caches are warm).
+    quality (``StudioLimits.jpeg_quality``).  ``edit_to_jpeg_ms``: the points of
+    consecutive frames, each new to the synthesizer (its caches fill as they
+    go, as in a drag); ``edit_revisit_ms``: the same points once more (every
+    cache warm, the best case); ``edit_full_frame_jpeg_ms``: the revisit with
+    the whole frame encoded.  A fresh synthesizer, so no earlier table warms it.
     """
     import warnings
 
     from facedetail.studio.app import StudioLimits, _encode, synthesize_checked
+    from facedetail.synthesis import Synthesizer
 
     quality = StudioLimits().jpeg_quality
     x0, y0, bw, bh = (int(v) for v in synth.model.box)
-    times: dict[bool, list[float]] = {True: [], False: []}
+    fresh = Synthesizer(synth.model, synth.settings)  # its own caches
+    synthesize_checked(fresh, points[idx[0] - 1], "auto")  # numba and the buffers, not timed
+    runs: dict[str, list[float]] = {"new": [], "revisit": [], "full": []}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for crop in (None, True, False):  # a first pass that fills the caches, not timed
+        for run in runs:
             for i in idx:
                 t0 = time.perf_counter()
-                frame, _, _ = synthesize_checked(synth, points[i], "auto")
-                image = frame[y0 : y0 + bh, x0 : x0 + bw] if crop else frame
-                _encode(np.ascontiguousarray(image), "jpeg", quality)
-                if crop is not None:
-                    times[crop].append((time.perf_counter() - t0) * 1e3)
+                frame, _, _ = synthesize_checked(fresh, points[i], "auto")
+                image = frame if run == "full" else frame[y0 : y0 + bh, x0 : x0 + bw]
+                _encode(image, "jpeg", quality)
+                runs[run].append((time.perf_counter() - t0) * 1e3)
+    med = {k: round(float(np.median(v)), 2) for k, v in runs.items()}
     return {
-        "edit_to_jpeg_ms": round(float(np.median(times[True])), 2),
-        "edit_full_frame_jpeg_ms": round(float(np.median(times[False])), 2),
+        "edit_to_jpeg_ms": med["new"],
+        "edit_revisit_ms": med["revisit"],
+        "edit_full_frame_jpeg_ms": med["full"],
         "face_box": [x0, y0, bw, bh],
     }
 

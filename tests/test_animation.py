@@ -251,8 +251,10 @@ def test_plan_holds_choices_and_follows_the_weights(clip_plan, synth, syn):
     modes, first = synth.choices(p.weights[7], "auto")  # what the plan keeps of select
     assert modes == synth.select(p.weights[7], "auto").modes == p.region_modes[7].tolist()
     np.testing.assert_array_equal(first, raw[7])
-    _, _, alpha = hold_choices(raw, p.animation.hold, p.animation.fade)
+    first, second, alpha = hold_choices(raw, p.animation.hold, p.animation.fade)
     assert alpha.max() > 0
+    np.testing.assert_array_equal(p.first, first)
+    np.testing.assert_array_equal(p.second, second)
     for t in range(N_FRAMES):
         np.testing.assert_array_equal(p.fade(t), alpha[t])
     # The plan's weights are what synthesize solves for that frame at λ = 0.

@@ -18,7 +18,7 @@ from facedetail.io import (
     frame_threads,
     map_ordered,
     read_ahead,
-    serial_kernels,
+    share_cores,
     terminate_on_signals,
     write_video,
 )
@@ -220,12 +220,16 @@ def test_map_ordered_runs_its_initializer_in_every_worker_and_not_in_the_caller(
     assert list(map_ordered(abs, [-1, -2], 1, initializer=note)) == [1, 2] and seen == []
 
 
-def test_serial_kernels_sets_the_numba_threads_of_its_own_thread_only():
+def test_share_cores_sets_the_numba_threads_of_its_own_thread_only():
+    import functools
+
     import numba
 
     caller = numba.get_num_threads()
-    got = list(map_ordered(lambda _: numba.get_num_threads(), range(4), 2, None, serial_kernels))
-    assert got == [1, 1, 1, 1]
+    share = max(1, numba.config.NUMBA_NUM_THREADS // 2)
+    init = functools.partial(share_cores, 2)
+    got = list(map_ordered(lambda _: numba.get_num_threads(), range(4), 2, None, init))
+    assert got == [share] * 4
     assert numba.get_num_threads() == caller
 
 

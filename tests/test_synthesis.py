@@ -328,6 +328,24 @@ def test_fast_path_equals_the_reference_path(synth, syn, mode):
     _fast_equals_reference(synth, syn.model.n_prototypes, syn.model.n_regions, mode)
 
 
+@pytest.mark.parametrize("group", ["level", "band"])
+@pytest.mark.parametrize("mode", ["stats", "auto"])
+def test_fast_path_equals_the_reference_path_when_bands_choose_apart(synth, syn, group, mode):
+    # Every group its own prototypes per tile (a level's four bands choose apart under
+    # "band", levels apart under "level"): the fast path gathers steered sums only where a
+    # level's bands share their choice, and must still be the definition.
+    n = syn.model.n_prototypes
+    grouped = synth.replace(stats_group=group)
+    rng = np.random.default_rng(11)
+    w = rng.dirichlet(np.ones(n) * 0.3, size=syn.model.n_regions)
+    sel = grouped.select(w, mode)
+    sel.first = rng.integers(0, n, sel.first.shape).astype(sel.first.dtype)
+    sel.second = rng.integers(0, n, sel.first.shape).astype(sel.first.dtype)
+    sel.fade = rng.choice([0.0, 0.25, 0.5], sel.first.shape).astype(np.float32)
+    reference = grouped.pyramid.collapse(synthesize_bands_reference(grouped, sel))
+    np.testing.assert_allclose(grouped.canvas(sel)[..., 0], reference, atol=5e-5)
+
+
 def test_auto_follows_its_threshold(synth, syn):
     n, r = syn.model.n_prototypes, syn.model.n_regions
     w = np.full((r, n), 1.0 / n)

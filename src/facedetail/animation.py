@@ -22,6 +22,7 @@ faces) is added to the actor's neutral points.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
 from collections.abc import Callable, Iterable, Iterator
@@ -345,13 +346,11 @@ def _choices(
     into the plan's one-byte array: 1008 frames of man-mouth took 2.4 s and
     1.2 GB as a list of selections, 0.8 s and 0.1 GB so.
     """
-    from .io import frame_threads, map_ordered, serial_kernels
+    from .io import frame_threads, map_ordered
 
     raw = np.empty((0,), index)
     kinds = []
-    made = map_ordered(
-        lambda w: synth.choices(w, mode), weights, frame_threads(), initializer=serial_kernels
-    )
+    made = map_ordered(lambda w: synth.choices(w, mode), weights, frame_threads())
     try:
         for t, (modes, first) in enumerate(made):
             if t == 0:
@@ -560,13 +559,14 @@ def animate(
 
 def _render_all(synth: Synthesizer, made: Plan, progress: Progress | None) -> Iterator[np.ndarray]:
     """Every frame in order, two at a time where the machine allows (as ``render_drive``)."""
-    from .io import frame_threads, map_ordered, serial_kernels
+    from .io import frame_threads, map_ordered, share_cores
 
+    n = frame_threads()
     made_frames = map_ordered(
         lambda t: render(synth, made, t),
         range(made.n_frames),
-        frame_threads(),
-        initializer=serial_kernels,
+        n,
+        initializer=functools.partial(share_cores, n),
     )
     try:
         if progress is None:

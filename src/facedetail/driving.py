@@ -6,6 +6,7 @@ reads, tracks, checks and retargets a drive the same way.
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -677,12 +678,13 @@ def _render_span(
     from .animation import render
     from .composite import posed
     from .composite import side_by_side as beside
-    from .io import frame_threads, map_ordered, serial_kernels
+    from .io import frame_threads, map_ordered, share_cores
 
     def one(t: int) -> np.ndarray:
         return posed(render(synth, plan, t), drive.pose[t], fill)
 
-    made = map_ordered(one, drive.span, frame_threads(threads), initializer=serial_kernels)
+    n = frame_threads(threads)
+    made = map_ordered(one, drive.span, n, initializer=functools.partial(share_cores, n))
     loop = made if progress is None else progress(made, "frames", total=len(drive.span))
     left = driver_frames(drive) if side_by_side else None
     try:

@@ -824,24 +824,26 @@ def frame_threads(wanted: int | None = None) -> int:
     return wanted or max(1, min(2, os.cpu_count() or 1))
 
 
-def serial_kernels() -> None:
-    """Run this thread's numba parallel loops on one thread (numba keeps the count per thread).
+def share_cores(threads: int) -> None:
+    """Give this thread's numba parallel loops its share of the cores (numba counts per thread).
 
-    The initializer of frame threads (:func:`map_ordered`): two frames side by
-    side already keep two cores busy, and each frame's loops splitting again
-    into two threads only makes four threads take turns on the two cores.
-    Rendering 300 frames of a drive on man-mouth, 2 frame threads: 78 → 86 fps,
-    the same frames.
+    The initializer of ``threads`` frame threads (:func:`map_ordered`, with
+    :func:`functools.partial`): each frame's loops run on ``NUMBA_NUM_THREADS //
+    threads`` threads (at least one), so that frames side by side do not make
+    more threads than cores take turns.  On two cores with two frame threads
+    that is one each: rendering 300 frames of a drive on man-mouth went from 78
+    to 86 fps, the same frames.
 
     Example
     -------
-    >>> frames = map_ordered(abs, [-1, -2], threads=2, initializer=serial_kernels)
+    >>> import functools
+    >>> frames = map_ordered(abs, [-1, -2], 2, initializer=functools.partial(share_cores, 2))
     >>> list(frames)
     [1, 2]
     """
     import numba
 
-    numba.set_num_threads(1)
+    numba.set_num_threads(max(1, numba.config.NUMBA_NUM_THREADS // max(1, threads)))
 
 
 def map_ordered(

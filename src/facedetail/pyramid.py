@@ -389,7 +389,8 @@ class SteerablePyramid:
 
         The same image as :meth:`collapse` of the bands whose sums these are
         (within float rounding: the sums are formed before the blend instead of
-        after), for two transforms fewer per level's blend.
+        after).  The transforms are the same; what a caller saves is making the
+        sums, and gathering or blending two planes a level instead of four.
 
         Parameters
         ----------

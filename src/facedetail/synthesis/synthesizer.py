@@ -358,6 +358,7 @@ class _ModelArrays:
             np.ascontiguousarray(np.stack([b[f] for b in bands]), dtype=np.float32)
             for f in range(self.pyramid.n_bands)
         ]
+        del bands
         half = (canvas[1] + 1) // 2, (canvas[0] + 1) // 2
         self.chroma = np.stack(
             [
@@ -378,23 +379,25 @@ class _ModelArrays:
         # Per resolution one array: the steered sums of its band-pass levels (two planes
         # a level, SteerablePyramid.steered_sums), then its bands.  ``stacks_by_shape`` is
         # the bands (the tail), ``steered_by_shape`` the sums and H0's bands (the head).
-        per_prototype = [self.pyramid.steered_sums([b[i] for b in stacks]) for i in range(n)]
-        sums = [  # per level (2, n, h, w)
-            np.stack([per_prototype[i][j] for i in range(n)], axis=1)
-            for j in range(self.pyramid.levels)
-        ]
         self.stacks_by_shape = {}
         self.steered_by_shape: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        where: dict[int, tuple[np.ndarray, int]] = {}  # level -> (planes, its first plane)
         for shape, members in self.bands_by_shape.items():
             levels = [j for j in range(self.pyramid.levels) if 4 + 4 * j in members]
-            head = [sums[j][t] for j in levels for t in range(2)]
-            planes = np.ascontiguousarray(np.stack([*head, *(stacks[f] for f in members)]),
-                                          dtype=np.float32)  # fmt: skip
-            self.stacks_by_shape[shape] = planes[len(head) :]
+            planes = np.empty((2 * len(levels) + len(members), n, *shape), np.float32)
+            for k, f in enumerate(members):
+                planes[2 * len(levels) + k] = stacks[f]
+            for k, j in enumerate(levels):
+                where[j] = (planes, 2 * k)
+            self.stacks_by_shape[shape] = planes[2 * len(levels) :]
             h0 = [f for f in members if f < 4]
             # Which band each plane of the head stands for (a sum: its level's first band).
             plane_band = [4 + 4 * j for j in levels for _ in range(2)] + h0
             self.steered_by_shape[shape] = (planes[: len(plane_band)], np.array(plane_band))
+        for i in range(n):  # one prototype's sums at a time: no (2, n, h, w) temporaries
+            for j, pair in enumerate(self.pyramid.steered_sums([b[i] for b in stacks])):
+                planes, k = where[j]
+                planes[k : k + 2, i] = pair
         for shape, members in self.bands_by_shape.items():  # views: no second copy
             for k, f in enumerate(members):
                 stacks[f] = self.stacks_by_shape[shape][k]
@@ -818,7 +821,7 @@ class Synthesizer:
         return Selection(weights, modes, self.group_of_band, first, first.copy(), fade)
 
     def choices(self, weights: np.ndarray, mode: Mode) -> tuple[list[str], np.ndarray]:
-        """:meth:`select`'s region kinds and first choices alone, for many frames at once.
+        """:meth:`select`'s region kinds and first choices alone (one frame).
 
         An animation's plan keeps only these of every frame (its own cross-fades
         replace ``second`` and ``fade``), so it need not make three (Q, R, G, G)
@@ -991,9 +994,12 @@ class Synthesizer:
         precollapse : bool
             Use the shortcuts that linearity allows: the whole-face blend as a
             blend of the prototypes' images (the masks sum to one and the
-            pyramid is linear, so it equals blending their bands), and the
-            cache of pre-collapsed ``enhance`` regions.  False computes every
-            band and collapses them (the definition; the tests compare).
+            pyramid is linear, so it equals blending their bands), the
+            cache of pre-collapsed ``enhance`` regions, and (unless a region is
+            ``matched`` or a level's bands choose apart, ``stats_group="band"``)
+            the prototypes' steered sums gathered instead of their bands
+            (:meth:`_steered_bands`).  False computes every band and collapses
+            them (the definition; the tests compare).
         times : dict, optional
             If given, the seconds of every stage are added to it.
 
