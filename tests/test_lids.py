@@ -21,7 +21,9 @@ from facedetail.tracking._lids import (
     LOWER_SHARE,
     REFLECTION_SOFTNESS,
     REFLECTION_THRESHOLD,
+    check_eye_shapes,
     eye_reflections,
+    uncross_lids,
 )
 
 WIDTH = 60
@@ -165,10 +167,40 @@ def test_apertures_grow_with_the_opening():
     assert np.all(np.diff(readings) > 0), readings
 
 
-def test_crossed_lids_are_left_alone():
+def test_crossed_lids_meet_where_they_cross():
     frame, points = eye_image(0.0)
-    points[[37, 38, 43, 44], 1] = 60.0  # upper lid below the lower
-    np.testing.assert_array_equal(correct_lids(frame, points), points)
+    points[[37, 38, 43, 44], 1] = 60.0  # upper lid 3 px below the lower (57)
+    out = correct_lids(frame, points)
+    assert out[[37, 38, 40, 41, 43, 44, 46, 47], 1].tolist() == [58.5] * 8
+    assert out[[37, 41], 0].tolist() == [50.0, 50.0]  # along the corner line: where they were
+
+
+def test_uncross_lids_keeps_open_pairs_and_faces_without_eyes():
+    _, points = eye_image(0.0)
+    track = np.stack([points, points, np.full_like(points, np.nan)])
+    track[1, 38, 1] = 58.0  # only the pair 38-40 crosses, by 1 px
+    out = uncross_lids(track)
+    np.testing.assert_array_equal(out[0], points)
+    assert out[1, [38, 40]].tolist() == [[70.0, 57.5], [70.0, 57.5]]
+    rest = np.delete(np.arange(68), [38, 40])
+    np.testing.assert_array_equal(out[1, rest], points[rest])
+    assert np.isnan(out[2]).all()
+    with pytest.raises(InputError, match=r"to uncross the lids, got shape \(40, 2\)"):
+        uncross_lids(points[:40])
+
+
+def test_the_trackers_finish_uncrosses_smoothed_lids():
+    _, points = eye_image(0.0)
+    crossed = points.copy()
+    crossed[[37, 38], 1] = 58.0
+    out = LidTracker(DlibTracker()).finish(crossed[None])
+    assert out[0, [37, 41], 1].tolist() == [57.5, 57.5]
+    # With the irises, the lids are uncrossed before the irises are put inside them.
+    iris = np.vstack([crossed, [[60.0, 50.0], [60.0, 50.0]]])
+    out = gaze_tracker(DlibTracker(), gaze=True, lids=True).finish(iris[None])
+    assert out[0, [37, 41], 1].tolist() == [57.5, 57.5]
+    # The right iris on the shut eye's lid line (the smoothing had it 7.5 px above).
+    assert out[0, 68].tolist() == pytest.approx([60.0, 57.5])
 
 
 def test_extra_points_are_kept():
@@ -195,6 +227,37 @@ def test_bad_frames_and_points_are_refused():
         eye_reflections(frame, bad)
     with pytest.raises(InputError, match=r"68 points .* to correct the lids, got shape \(47, 2\)"):
         eye_reflections(frame, points[:47])
+
+
+def face(eye: np.ndarray = LOOSE_EYE) -> np.ndarray:
+    """68 points on a 9-column grid (a face 80 px across) with both eyes ``eye``, 70 px apart."""
+    p = np.stack([np.arange(68) % 9 * 10.0, np.arange(68) // 9 * 10.0], axis=1)
+    p[36:42], p[42:48] = eye, eye + np.array([70.0, 0.0])
+    return p
+
+
+def test_point_files_with_degenerate_eyes_are_refused():
+    check_eye_shapes(face())  # a proper face passes
+    check_eye_shapes(np.stack([face(), np.full((68, 2), np.nan)]))  # a frame without a face
+    swapped = face()
+    swapped[[42, 45]] = swapped[[45, 42]]
+    with pytest.raises(
+        InputError, match=r"^d.npz: frame 7: the left eye's corners 42 and 45 are swapped \(45"
+    ):
+        check_eye_shapes(np.stack([face(), swapped]), path="d.npz", frames=np.array([6, 7]))
+    squashed = face()
+    squashed[36:42] = squashed[36]
+    with pytest.raises(InputError, match=r"frame 0: the right eye's corners 36 and 39 are 0.0 px"):
+        check_eye_shapes(squashed)
+    same = face()
+    same[42:48] = same[36:42]
+    with pytest.raises(InputError, match="eyes 36-41 and 42-47 lie on top of each other"):
+        check_eye_shapes(same)
+    with pytest.raises(InputError, match=r"all 68 points lie at \(3.0, 4.0\)"):
+        check_eye_shapes(np.tile([3.0, 4.0], (68, 1)))
+    check_eye_shapes(np.stack([face(), swapped]), found=np.array([True, False]))  # not a face
+    with pytest.raises(InputError, match=r"x.csv: need dlib's 68 points .* got shape \(5, 40, 2\)"):
+        check_eye_shapes(np.zeros((5, 40, 2)), path="x.csv")
 
 
 def test_lid_tracker_needs_dlib68():

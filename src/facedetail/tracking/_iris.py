@@ -616,7 +616,14 @@ class IrisTracker:
         self.base.reset()
 
     def finish(self, points: np.ndarray) -> np.ndarray:
-        """A smoothed track's irises moved back inside their eyes (:func:`keep_irises_inside`)."""
+        """A smoothed track's irises moved back inside their eyes (:func:`keep_irises_inside`).
+
+        The base tracker's own ``finish`` (a :class:`~facedetail.tracking.LidTracker`'s
+        uncrossing of the lids) comes first, so that the irises go inside the final lids.
+        """
+        finish = getattr(self.base, "finish", None)
+        if finish is not None:
+            points = finish(points)
         return keep_irises_inside(points)
 
 

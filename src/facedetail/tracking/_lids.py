@@ -60,6 +60,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..errors import InputError
 from ._iris import EYES, PATCH_EYE_WIDTH, check_eyes, eye_patch
 
 __all__ = [
@@ -67,12 +68,15 @@ __all__ = [
     "EDGE_SOFTNESS",
     "EDGE_THRESHOLD",
     "LOWER_SHARE",
+    "MIN_EYE_WIDTH",
     "REFLECTION_SOFTNESS",
     "REFLECTION_THRESHOLD",
     "LidTracker",
+    "check_eye_shapes",
     "correct_lids",
     "eye_apertures",
     "eye_reflections",
+    "uncross_lids",
 ]
 
 #: Least row strength (horizontal gradient over the lid edges' strength) counted as a row
@@ -111,6 +115,11 @@ _COLUMNS = (0.15, 0.85)
 _PURPOSE = "to correct the lids"
 #: Upper and lower lid pairs of each eye, dlib's indices (upper, lower) facing each other.
 _PAIRS = (((37, 41), (38, 40)), ((43, 47), (44, 46)))
+#: Narrowest corner-to-corner eye a point file may give, over the face size (the RMS
+#: distance of the points from their centroid).  A sanity bound, not a fit: dlib's eyes
+#: on the four clips are 0.34-0.51 face sizes wide, and a head turned 80 degrees still
+#: shows about 0.08; an eye under 0.05 is points typed on top of each other.
+MIN_EYE_WIDTH = 0.05
 
 
 def _ramp(x, threshold: float, width: float):
@@ -291,7 +300,8 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     only the wet cornea and tear film mirror them), so the closing is scaled by
     ``1 - open`` where ``open`` ramps from 0 to 1 as the reflection strength
     passes :data:`REFLECTION_THRESHOLD` (:data:`REFLECTION_SOFTNESS` wide): an eye
-    with a clear catchlight keeps dlib's lids.
+    with a clear catchlight keeps dlib's lids.  A lid pair dlib crossed (the upper
+    point below the lower) meets where it crosses (:func:`uncross_lids`).
 
     Parameters
     ----------
@@ -331,7 +341,7 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
         width = float(np.linalg.norm(c1 - c0))
         across = np.array([-(c1 - c0)[1], (c1 - c0)[0]]) / width  # image-down for a level eye
         pairs = _PAIRS[0] if eye[0] == 36 else _PAIRS[1]
-        gaps = [float((pts[lo] - pts[up]) @ across) for up, lo in pairs]
+        gaps = [max(float((pts[lo] - pts[up]) @ across), 0.0) for up, lo in pairs]
         gap = np.mean(gaps) / width
         allowed = APERTURE_SCALE * aperture
         if gap <= 0 or allowed >= gap:
@@ -344,7 +354,152 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
             closing = (1.0 - keep) * d
             out[up] = pts[up] + (1.0 - LOWER_SHARE) * closing * across
             out[lo] = pts[lo] - LOWER_SHARE * closing * across
-    return out
+    return uncross_lids(out)
+
+
+def uncross_lids(points: np.ndarray) -> np.ndarray:
+    """dlib points with each crossed lid pair (upper lid below the lower) met where they cross.
+
+    An upper lid point below the lower one facing it (37-41, 38-40, 43-47, 44-46,
+    across the corner line) is no eye: the warp mesh folds there and tears the
+    synthesized eye.  dlib gives such pairs when something covers the eye (a
+    glare, a hand), and the track's smoothing can cross a shut eye's pairs by a
+    fraction of a pixel; both points of a crossed pair move to their midpoint, a
+    shut lid line.  Pairs that do not cross, eyes under a pixel wide and faces with
+    a non-finite eye point are kept as they are.
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., N, 2)
+        dlib's 68 points (``N >= 48``; extra points are kept), one face or a track.
+
+    Returns
+    -------
+    ndarray, shape (..., N, 2)
+        A copy.
+
+    Raises
+    ------
+    InputError
+        For points of the wrong shape.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> p = np.zeros((68, 2))
+    >>> p[36:42] = p[42:48] = [[0, 0], [3, 2], [6, -2], [9, 0], [6, 2], [3, -2]]
+    >>> uncross_lids(p)[[37, 41, 38, 40]].tolist()  # 37-41 crossed: they meet; 38-40 kept
+    [[3.0, 0.0], [3.0, 0.0], [6.0, -2.0], [6.0, 2.0]]
+    """
+    pts = np.array(points, dtype=np.float64)
+    if pts.ndim < 2 or pts.shape[-1] != 2 or pts.shape[-2] < 48:
+        raise InputError(
+            f"need dlib's 68 points (or more) as an (..., N, 2) array to uncross the lids, "
+            f"got shape {pts.shape}"
+        )
+    ok = np.isfinite(pts[..., 36:48, :]).all(axis=(-1, -2))
+    for eye, pairs in zip(EYES, _PAIRS, strict=True):
+        d = np.where(ok[..., None], pts[..., eye[3], :] - pts[..., eye[0], :], 0.0)
+        width = np.linalg.norm(d, axis=-1)
+        wide = ok & (width >= 1.0)
+        across = np.stack([-d[..., 1], d[..., 0]], axis=-1) / np.maximum(width, 1.0)[..., None]
+        for up, lo in pairs:
+            gap = ((pts[..., lo, :] - pts[..., up, :]) * across).sum(-1)
+            crossed = (wide & (gap < 0))[..., None]
+            meet = (pts[..., up, :] + pts[..., lo, :]) / 2
+            pts[..., up, :] = np.where(crossed, meet, pts[..., up, :])
+            pts[..., lo, :] = np.where(crossed, meet, pts[..., lo, :])
+    return pts
+
+
+def check_eye_shapes(
+    points: np.ndarray,
+    found: np.ndarray | None = None,
+    path: str = "the points",
+    frames: np.ndarray | None = None,
+) -> None:
+    """Refuse a point file whose dlib eyes are no eyes: squashed to a point, or turned round.
+
+    The lid correction, the iris search, the eye retargeting and the warp all
+    measure along each eye's corner line (36 to 39, 42 to 45), which runs the
+    same way as the line from the right eye (36-41, image left) to the left eye
+    (42-47).  A file with an eye under :data:`MIN_EYE_WIDTH` face sizes wide (all
+    its points typed on one place), with the corners swapped, or with both eyes
+    at one place gives a face that synthesizes torn: it is refused, naming the
+    frame and the points.  For ``dlib68`` and ``dlib68_iris`` points only.
+
+    Parameters
+    ----------
+    points : ndarray, shape (T, N, 2) or (N, 2)
+        dlib's 68 points (``N >= 48``) of every frame.
+    found : ndarray of bool, shape (T,), optional
+        Frames with a face (default: frames whose points are all finite); others are
+        not checked.
+    path : str
+        The file, for the message.
+    frames : ndarray of int, shape (T,), optional
+        The frame number of each row, for the message (default the row).
+
+    Raises
+    ------
+    InputError
+        For a degenerate eye, or points of the wrong shape.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> p = np.zeros((68, 2))
+    >>> p[:, 0], p[:, 1] = np.arange(68) % 9 * 10.0, np.arange(68) // 9 * 10.0
+    >>> p[36:42] = [[0, 0], [3, -2], [6, -2], [9, 0], [6, 2], [3, 2]]
+    >>> p[42:48] = p[36:42] + [20, 0]
+    >>> check_eye_shapes(p)  # fine
+    >>> p[[42, 45]] = p[[45, 42]]
+    >>> check_eye_shapes(p, path="drive.csv")
+    Traceback (most recent call last):
+    ...
+    facedetail.errors.InputError: drive.csv: frame 0: the left eye's corners 42 and 45 are swapped (45 lies 9.0 px before 42 along the line from the right eye 36-41 to the left eye 42-47)
+    """  # noqa: E501
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim == 2:
+        pts = pts[None]
+    if pts.ndim != 3 or pts.shape[-1] != 2 or pts.shape[-2] < 48:
+        raise InputError(
+            f"{path}: need dlib's 68 points (or more) per frame to check the eyes, "
+            f"got shape {np.shape(points)}"
+        )
+    rows = np.isfinite(pts).all(axis=(-1, -2))
+    if found is not None:
+        rows &= np.asarray(found, dtype=bool)
+    names = np.arange(len(pts)) if frames is None else np.asarray(frames)
+    for t in np.flatnonzero(rows):
+        p = pts[t]
+        where = f"{path}: frame {int(names[t])}"
+        size = float(np.sqrt(((p - p.mean(axis=0)) ** 2).sum(-1).mean()))
+        if size <= 0:
+            raise InputError(f"{where}: all {len(p)} points lie at ({p[0, 0]:.1f}, {p[0, 1]:.1f})")
+        axis = p[42:48].mean(axis=0) - p[36:42].mean(axis=0)
+        if np.linalg.norm(axis) < MIN_EYE_WIDTH * size:
+            raise InputError(
+                f"{where}: the eyes 36-41 and 42-47 lie on top of each other "
+                f"(centres {np.linalg.norm(axis):.1f} px apart)"
+            )
+        axis = axis / np.linalg.norm(axis)
+        for eye, name in zip(EYES, ("right", "left"), strict=True):
+            a, b = eye[0], eye[3]
+            d = p[b] - p[a]
+            width = float(np.linalg.norm(d))
+            if width < MIN_EYE_WIDTH * size:
+                raise InputError(
+                    f"{where}: the {name} eye's corners {a} and {b} are {width:.1f} px apart, "
+                    f"under {MIN_EYE_WIDTH:g} of the face size ({size:.1f} px): no eye"
+                )
+            along = float(d @ axis)
+            if along <= 0:
+                raise InputError(
+                    f"{where}: the {name} eye's corners {a} and {b} are swapped ({b} lies "
+                    f"{-along:.1f} px before {a} along the line from the right eye 36-41 "
+                    "to the left eye 42-47)"
+                )
 
 
 class LidTracker:
@@ -383,3 +538,10 @@ class LidTracker:
     def reset(self) -> None:
         """Forget the base tracker's state."""
         self.base.reset()
+
+    def finish(self, points: np.ndarray) -> np.ndarray:
+        """A smoothed track's crossed lid pairs met again (:func:`uncross_lids`).
+
+        The smoothing moves every point on its own and can cross a shut eye's lids.
+        """
+        return uncross_lids(points)
