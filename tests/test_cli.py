@@ -170,6 +170,16 @@ def test_landmark_file_with_nan_or_wrong_count(short_clip, short_track, tmp_path
     assert not (tmp_path / "a.fdm").exists()
 
 
+def test_landmark_file_with_an_eye_turned_round(short_clip, short_track, tmp_path, capsys):
+    points = np.array(short_track[0], dtype=float)
+    points[4, [36, 39]] = points[4, [39, 36]]  # frame 4: the right eye's corners swapped
+    bad = tmp_path / "turned.csv"
+    np.savetxt(bad, [[i, *p.ravel()] for i, p in enumerate(points)], delimiter=",")
+    code, _, err = run(capsys, "build", short_clip, "-o", tmp_path / "a.fdm", "--points", bad)
+    assert_one_line_error(code, err, "turned.csv: frame 4: the right eye's corners 36 and 39")
+    assert not (tmp_path / "a.fdm").exists()
+
+
 def test_fewer_than_three_prototypes(short_clip, tmp_path, capsys):
     code, _, err = run(capsys, "build", short_clip, "-o", tmp_path / "a.fdm", "--prototypes", "2")
     assert_one_line_error(code, err, "--prototypes must be from 3 to 64")

@@ -20,6 +20,7 @@ from facedetail.driving import (
     frame_range,
     load_drive,
     render_drive,
+    target_from_file,
 )
 from facedetail.errors import InputError
 from facedetail.io import AudioSource, audio_source, open_source, write_video
@@ -116,6 +117,19 @@ def test_unknown_pose_is_refused(tmp_path):
     path = _write_points(tmp_path / "d.json", sm.points[:2])
     with pytest.raises(InputError, match="--pose must be one of neutral, driver"):
         load_drive(path, sm.model, pose="head")
+
+
+def test_a_point_file_whose_eyes_are_no_eyes_is_refused_before_any_work(tmp_path):
+    sm = synthetic_model()
+    swapped = np.array(sm.points[:3], dtype=float)
+    swapped[1, [42, 45]] = swapped[1, [45, 42]]  # the left eye's corners swapped in frame 1
+    path = _write_points(tmp_path / "d.json", swapped)
+    with pytest.raises(InputError, match=r"d.json: frame 1: the left eye's corners 42 and 45"):
+        load_drive(path, sm.model)
+    collapsed = np.array(sm.points[:2], dtype=float)
+    collapsed[0, 36:42] = collapsed[0, 36]  # every right-eye point typed on one place
+    with pytest.raises(InputError, match=r"frame 0: the right eye's corners 36 and 39 are 0.0 px"):
+        target_from_file(_write_points(tmp_path / "t.json", collapsed[:1]))
 
 
 # ------------------------------------------------------------------ frame range

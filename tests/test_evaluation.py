@@ -211,3 +211,17 @@ def test_run_evaluation_on_the_synthetic_actor():
     assert all(len(v) == 4 for v in result.per_frame["blend"].values())
     for img in result.pictures.values():
         assert img.ndim == 3 and img.dtype == np.uint8 and img.std() > 10
+
+
+def test_the_compared_real_frame_comes_in_the_models_frame_size():
+    # `synthesize --from VIDEO --compare` with a video of another size than the model's
+    # concatenated arrays of two heights (an internal error) before pose_normalized gave
+    # the real frame the actor's frame size.
+    from _synthetic_model import synthetic_model
+
+    from facedetail.evaluation import pose_normalized
+
+    sm = synthetic_model()
+    small = np.ascontiguousarray(sm.frames[0][::2, ::2])  # a video half the model's size
+    out = pose_normalized(sm.model, small, sm.points[0] / 2)
+    assert out.shape[:2] == tuple(sm.model.frame_size)

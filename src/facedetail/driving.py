@@ -118,6 +118,13 @@ def target_from_file(
     track = read_track(path)
     if model is not None:
         check_in_actor_frame(track, model, path)
+    if (track.scheme or scheme_for(track.points.shape[-2], track.stable).name) in (
+        "dlib68",
+        "dlib68_iris",
+    ):
+        from .tracking import check_eye_shapes
+
+        check_eye_shapes(track.points, track.found, str(path), track.frames)
     rows = np.flatnonzero(track.found)
     if frame is None:
         if len(rows) != 1:
@@ -529,6 +536,10 @@ def load_drive(
     check_point_count(track.points, model, str(path))
     # 70 points are dlib68_iris only by name: an unnamed 70-point file is a marker set.
     named = track.scheme or scheme_for(track.points.shape[-2], track.stable).name
+    if video is None and named in ("dlib68", "dlib68_iris"):  # a file: eyes that are eyes
+        from .tracking import check_eye_shapes
+
+        check_eye_shapes(track.points, track.found, str(path), track.frames)
     if "dlib68_iris" in (named, model.scheme.name) and named != model.scheme.name:
         raise InputError(
             f"{path}: its points are {named}, the model's {model.scheme.name} "

@@ -123,7 +123,7 @@ def pose_normalized(model: ActorModel, frame: np.ndarray, points: np.ndarray) ->
     points : ndarray, shape (n_points, 2)
         The frame's control points.
     """
-    h, w = frame.shape[:2]
+    h, w = model.frame_size  # the actor's frame: a driving video may be another size
     return cv2.warpAffine(
         frame,
         model.pose_similarity(points),

@@ -28,7 +28,14 @@ from .._types import Progress, no_progress
 from ..errors import InputError
 from ._dlib import DlibTracker
 from ._iris import IrisTracker
-from ._lids import LidTracker, correct_lids, eye_apertures, eye_reflections
+from ._lids import (
+    LidTracker,
+    check_eye_shapes,
+    correct_lids,
+    eye_apertures,
+    eye_reflections,
+    uncross_lids,
+)
 from ._lips import uncross_lips
 from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smooth_track
 
@@ -44,6 +51,7 @@ __all__ = [
     "LidTracker",
     "Tracker",
     "align_track",
+    "check_eye_shapes",
     "check_smooth",
     "correct_lids",
     "eye_apertures",
@@ -57,6 +65,7 @@ __all__ = [
     "track_around",
     "track_frames",
     "track_source",
+    "uncross_lids",
     "uncross_lips",
     "wants_gaze",
     "wants_lids",
@@ -447,6 +456,8 @@ def align_track(track, source, path: str | Path):
             f"{path}: frame {bad[0]} is out of range: {source.path} has {len(source)} frames"
         )
     _check_inside(track, source.size, path)
+    if _dlib_points(track):  # before the spikes: a collapsed eye is named as one
+        check_eye_shapes(track.points, track.found, str(path), track.frames)
     _check_spikes(track, path)
     points = np.full((len(source), track.n_points, 2), np.nan)
     found = np.zeros(len(source), bool)
@@ -473,6 +484,14 @@ def _check_inside(track, size: tuple[int, int], path) -> None:
                 f"{path}: point {k} of frame {int(track.frames[row])} at "
                 f"({x:.1f}, {y:.1f}) lies outside the {size[1]}x{size[0]} frame"
             )
+
+
+def _dlib_points(track) -> bool:
+    """Whether a point file's points are dlib's layout (named so, or 68 unnamed points)."""
+    from ..landmarks import scheme_for
+
+    named = track.scheme or scheme_for(track.points.shape[-2], track.stable).name
+    return named in ("dlib68", "dlib68_iris")
 
 
 def _check_spikes(track, path) -> None:
