@@ -100,6 +100,21 @@ def check_in_actor_frame(track, model: ActorModel, path) -> None:
             )
 
 
+def _read_points(path: Path):
+    """:func:`facedetail.io.read_track`, and a dlib-layout file's eyes must be eyes
+    (:func:`facedetail.tracking.check_eye_shapes`): swapped or collapsed ones tear the face."""
+    from .io import read_track
+    from .tracking import check_eye_shapes
+
+    track = read_track(path)
+    if (track.scheme or scheme_for(track.points.shape[-2], track.stable).name) in (
+        "dlib68",
+        "dlib68_iris",
+    ):
+        check_eye_shapes(track.points, track.found, str(path), track.frames)
+    return track
+
+
 def target_from_file(
     path: str | os.PathLike, frame: int | None = None, model: ActorModel | None = None
 ) -> np.ndarray:
@@ -113,18 +128,9 @@ def target_from_file(
     InputError
         If the file holds several frames and none is chosen, or not the one chosen.
     """
-    from .io import read_track
-
-    track = read_track(path)
+    track = _read_points(Path(path))
     if model is not None:
         check_in_actor_frame(track, model, path)
-    if (track.scheme or scheme_for(track.points.shape[-2], track.stable).name) in (
-        "dlib68",
-        "dlib68_iris",
-    ):
-        from .tracking import check_eye_shapes
-
-        check_eye_shapes(track.points, track.found, str(path), track.frames)
     rows = np.flatnonzero(track.found)
     if frame is None:
         if len(rows) != 1:
@@ -503,7 +509,7 @@ def load_drive(
     >>> frames = render_drive(synth, p, drive)  # doctest: +SKIP
     """
     from .animation import retarget as by_similarity
-    from .io import audio_source, open_source, read_track
+    from .io import audio_source, open_source
     from .tracking import interpolate_missing, track_source
 
     if pose not in POSES:
@@ -519,7 +525,7 @@ def load_drive(
                     f"--{option} applies to dlib's tracking of a driving video, not to "
                     f"the points of {path.name}"
                 )
-        track = read_track(path)
+        track = _read_points(path)
         span = frame_range(len(track.points), start, end, str(path))
         names = [f"row {i}" for i in range(len(track.points))]
         # A marker file is the actor's own motion; a track is when it tracked the model's clip.
@@ -536,10 +542,6 @@ def load_drive(
     check_point_count(track.points, model, str(path))
     # 70 points are dlib68_iris only by name: an unnamed 70-point file is a marker set.
     named = track.scheme or scheme_for(track.points.shape[-2], track.stable).name
-    if video is None and named in ("dlib68", "dlib68_iris"):  # a file: eyes that are eyes
-        from .tracking import check_eye_shapes
-
-        check_eye_shapes(track.points, track.found, str(path), track.frames)
     if "dlib68_iris" in (named, model.scheme.name) and named != model.scheme.name:
         raise InputError(
             f"{path}: its points are {named}, the model's {model.scheme.name} "

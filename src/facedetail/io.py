@@ -470,19 +470,22 @@ def save_npz(fh, arrays: dict[str, np.ndarray]) -> None:
     import zipfile
 
     archive = zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED, allowZip64=True)
+    member = None
     try:
         for name, value in arrays.items():
-            member = None
-            try:
-                with _deferred_signals():
-                    member = archive.open(f"{name}.npy", "w", force_zip64=True)
-                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
-            finally:
-                if member is not None:
-                    with _deferred_signals():
-                        member.close()
+            with _deferred_signals():
+                member = archive.open(f"{name}.npy", "w", force_zip64=True)
+            np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+            with _deferred_signals():
+                member.close()
     finally:
+        # One cleanup for every way out, the open member first: a termination that lands
+        # as a finally block starts skips that block, and an inner one that closed the
+        # member was skipped so (CI: "internal error: Can't close the ZIP file while there
+        # is an open writing handle" instead of the exit status of the signal).
         with _deferred_signals():
+            if member is not None and not member.closed:
+                member.close()
             archive.close()
 
 
