@@ -195,7 +195,7 @@ def test_prototypes_that_are_all_the_same(man_mouth_frames, tmp_path, capsys):
     for i in range(4):
         iio.imwrite(folder / f"{i}.png", man_mouth_frames[0])
     code, _, err = run(capsys, "build", folder, "-o", tmp_path / "a.fdm", "-q")
-    assert_one_line_error(code, err, "only 1 distinct prototype")
+    assert_one_line_error(code, err, f"{folder}: only 1 distinct prototype")
     code, _, err = run(
         capsys, "build", folder, "-o", tmp_path / "a.fdm", "--frames", "0.png,1.png,2.png", "-q"
     )

@@ -609,8 +609,9 @@ def choose_prototypes(source, track, scheme: PointScheme, choice: PrototypeChoic
         chosen = select_prototypes(track.points, scheme.stable, choice.count, neutral, found)
         if len(chosen) < MIN_PROTOTYPES:
             raise InputError(
-                f"only {len(chosen)} distinct prototype(s) could be chosen from "
-                f"{int(found.sum())} frames with a face: need at least {MIN_PROTOTYPES}"
+                f"{source.path}: only {len(chosen)} distinct "
+                f"prototype(s) could be chosen from {int(found.sum())} frames with a face: "
+                f"need at least {MIN_PROTOTYPES}"
             )
         if len(chosen) < choice.count:
             warnings.warn(
