@@ -273,6 +273,7 @@ def _settings(job: Job) -> dict:
     from .options import (
         animation_settings,
         build_settings,
+        check_points_options,
         evaluation_config,
         synthesis_settings,
     )
@@ -288,13 +289,7 @@ def _settings(job: Job) -> dict:
         if args.start is not None or args.end is not None:
             raise InputError("--start and --end are not available in a batch: animate it all")
     if kind in ("build", "evaluate"):
-        if args.points and args.smooth is not None:
-            raise InputError("--smooth applies to dlib's tracking, not to the points of --points")
-        for option in ("gaze", "lids"):
-            if args.points and getattr(args, option, None) is not None:
-                raise InputError(
-                    f"--{option} applies to dlib's tracking, not to the points of --points"
-                )
+        check_points_options(args)
         config, choice = build_settings(args)
         settings = {"config": config, "choice": choice}
         if kind == "evaluate":

@@ -21,6 +21,7 @@ from .errors import InputError
 from .options import (
     animation_settings,
     build_settings,
+    check_points_options,
     evaluation_config,
     parser,
     synthesis_settings,
@@ -96,12 +97,8 @@ def _source_track(args, source):
     from .io import read_track
     from .tracking import align_track, how_tracked, track_source
 
+    check_points_options(args)
     if getattr(args, "points", None):
-        for option in ("smooth", "gaze", "lids"):
-            if getattr(args, option, None) is not None:
-                raise InputError(
-                    f"--{option} applies to dlib's tracking, not to the points of --points"
-                )
         track = align_track(read_track(args.points), source, args.points)
         note = f"{Path(args.points).name} (as given)"
     else:

@@ -18,6 +18,7 @@ __all__ = [
     "COMMANDS",
     "animation_settings",
     "build_settings",
+    "check_points_options",
     "evaluation_config",
     "parser",
     "synthesis_settings",
@@ -401,6 +402,20 @@ def parser() -> argparse.ArgumentParser:
 
 
 # ------------------------------------------------------------- parsed options -> settings
+def check_points_options(args: argparse.Namespace) -> None:
+    """Refuse dlib's tracking options (--smooth, --gaze, --lids) beside --points: no tracking
+    runs, so they would change nothing without a word."""
+    from .errors import InputError
+
+    if not getattr(args, "points", None):
+        return
+    for option in ("smooth", "gaze", "lids"):
+        if getattr(args, option, None) is not None:
+            raise InputError(
+                f"--{option} applies to dlib's tracking, not to the points of --points"
+            )
+
+
 def build_settings(args: argparse.Namespace):
     """``BuildConfig`` and ``PrototypeChoice`` from build's or evaluate's options, validated."""
     from .actor import BuildConfig, PrototypeChoice
