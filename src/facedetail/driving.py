@@ -101,17 +101,13 @@ def check_in_actor_frame(track, model: ActorModel, path) -> None:
 
 
 def _read_points(path: Path):
-    """:func:`facedetail.io.read_track`, and a dlib-layout file's eyes must be eyes
-    (:func:`facedetail.tracking.check_eye_shapes`): swapped or collapsed ones tear the face."""
+    """:func:`facedetail.io.read_track`, its eyes checked (swapped or collapsed ones tear the
+    face: :func:`facedetail.tracking.check_track_eyes`)."""
     from .io import read_track
-    from .tracking import check_eye_shapes
+    from .tracking import check_track_eyes
 
     track = read_track(path)
-    if (track.scheme or scheme_for(track.points.shape[-2], track.stable).name) in (
-        "dlib68",
-        "dlib68_iris",
-    ):
-        check_eye_shapes(track.points, track.found, str(path), track.frames)
+    check_track_eyes(track, path)
     return track
 
 

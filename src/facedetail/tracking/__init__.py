@@ -53,6 +53,7 @@ __all__ = [
     "align_track",
     "check_eye_shapes",
     "check_smooth",
+    "check_track_eyes",
     "correct_lids",
     "eye_apertures",
     "eye_reflections",
@@ -90,8 +91,9 @@ LIDS_DEFAULT = True
 #: woman-eyes, 186 -> 1 on man-pucker, 515 -> 264 on woman-frown), while
 #: ``warp_accuracy.py``'s landmark error stays within 0.01 px on all four clips.
 LIPS_DEFAULT = True
-#: The point layouts whose inner lips :func:`uncross_lips` knows.
-_LIP_SCHEMES = ("dlib68", "dlib68_iris")
+#: dlib's point layouts: the ones whose lips :func:`uncross_lips` and eyes
+#: :func:`check_eye_shapes` know.
+_DLIB_SCHEMES = ("dlib68", "dlib68_iris")
 #: Frames on each side of a chosen frame that ``track_around`` tracks for stabilization.
 AROUND = 7
 
@@ -240,7 +242,7 @@ def track_frames(
         finish = getattr(tracker, "finish", None)
         if finish is not None:
             points = finish(points)
-    if (LIPS_DEFAULT if lips is None else lips) and tracker.scheme_name in _LIP_SCHEMES:
+    if (LIPS_DEFAULT if lips is None else lips) and tracker.scheme_name in _DLIB_SCHEMES:
         points = uncross_lips(points)
     return points, found
 
@@ -456,8 +458,7 @@ def align_track(track, source, path: str | Path):
             f"{path}: frame {bad[0]} is out of range: {source.path} has {len(source)} frames"
         )
     _check_inside(track, source.size, path)
-    if _dlib_points(track):  # before the spikes: a collapsed eye is named as one
-        check_eye_shapes(track.points, track.found, str(path), track.frames)
+    check_track_eyes(track, path)  # before the spikes: a collapsed eye is named as one
     _check_spikes(track, path)
     points = np.full((len(source), track.n_points, 2), np.nan)
     found = np.zeros(len(source), bool)
@@ -486,12 +487,19 @@ def _check_inside(track, size: tuple[int, int], path) -> None:
             )
 
 
-def _dlib_points(track) -> bool:
-    """Whether a point file's points are dlib's layout (named so, or 68 unnamed points)."""
+def check_track_eyes(track, path: str | Path) -> None:
+    """:func:`check_eye_shapes` of a point file's track when its points are dlib's layout
+    (named so, or 68 unnamed points); other layouts (markers) have no eyes to check.
+
+    Example
+    -------
+    >>> check_track_eyes(read_track("drive.csv"), "drive.csv")  # doctest: +SKIP
+    """
     from ..landmarks import scheme_for
 
     named = track.scheme or scheme_for(track.points.shape[-2], track.stable).name
-    return named in ("dlib68", "dlib68_iris")
+    if named in _DLIB_SCHEMES:
+        check_eye_shapes(track.points, track.found, str(path), track.frames)
 
 
 def _check_spikes(track, path) -> None:
