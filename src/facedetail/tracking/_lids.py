@@ -62,6 +62,7 @@ import numpy as np
 
 from ..errors import InputError
 from ._iris import EYES, PATCH_EYE_WIDTH, check_eyes, eye_patch
+from ._lips import meet_crossed
 
 __all__ = [
     "APERTURE_SCALE",
@@ -403,12 +404,7 @@ def uncross_lids(points: np.ndarray) -> np.ndarray:
         width = np.linalg.norm(d, axis=-1)
         wide = ok & (width >= 1.0)
         across = np.stack([-d[..., 1], d[..., 0]], axis=-1) / np.maximum(width, 1.0)[..., None]
-        for up, lo in pairs:
-            gap = ((pts[..., lo, :] - pts[..., up, :]) * across).sum(-1)
-            crossed = (wide & (gap < 0))[..., None]
-            meet = (pts[..., up, :] + pts[..., lo, :]) / 2
-            pts[..., up, :] = np.where(crossed, meet, pts[..., up, :])
-            pts[..., lo, :] = np.where(crossed, meet, pts[..., lo, :])
+        meet_crossed(pts, pairs, across, wide)
     return pts
 
 

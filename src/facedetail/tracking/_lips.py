@@ -26,6 +26,21 @@ __all__ = ["INNER_PAIRS", "uncross_lips"]
 INNER_PAIRS: tuple[tuple[int, int], ...] = ((61, 67), (62, 66), (63, 65))
 
 
+def meet_crossed(pts: np.ndarray, pairs, down: np.ndarray, ok: np.ndarray) -> None:
+    """In place: each (upper, lower) pair of ``pts`` (..., N, 2) whose lower point lies above
+    the upper one along ``down`` (..., 2), where ``ok`` (...) holds, moved to its midpoint.
+
+    The one rule of the lips here and the lids (:func:`~facedetail.tracking.uncross_lids`):
+    a crossed pair is a closed one, met where it crosses, neither point favoured.
+    """
+    for up, lo in pairs:
+        gap = ((pts[..., lo, :] - pts[..., up, :]) * down).sum(-1)
+        crossed = (ok & (gap < 0))[..., None]
+        meet = (pts[..., up, :] + pts[..., lo, :]) / 2
+        pts[..., up, :] = np.where(crossed, meet, pts[..., up, :])
+        pts[..., lo, :] = np.where(crossed, meet, pts[..., lo, :])
+
+
 def _down(points: np.ndarray) -> np.ndarray:
     """Unit image-down direction of each face, (..., 2): across the eye line, towards the chin."""
     right = points[..., 36:42, :].mean(axis=-2)
@@ -74,11 +89,5 @@ def uncross_lips(points: np.ndarray) -> np.ndarray:
             f"got shape {pts.shape}"
         )
     ok = np.isfinite(pts).all(axis=(-1, -2))
-    down = _down(np.where(ok[..., None, None], pts, 0.0))
-    for up, lo in INNER_PAIRS:
-        gap = ((pts[..., lo, :] - pts[..., up, :]) * down).sum(-1)
-        crossed = (ok & (gap < 0))[..., None]
-        meet = (pts[..., up, :] + pts[..., lo, :]) / 2
-        pts[..., up, :] = np.where(crossed, meet, pts[..., up, :])
-        pts[..., lo, :] = np.where(crossed, meet, pts[..., lo, :])
+    meet_crossed(pts, INNER_PAIRS, _down(np.where(ok[..., None, None], pts, 0.0)), ok)
     return pts
