@@ -605,7 +605,6 @@ class Synthesizer:
         "_model",
         "_point_sets",
         "_settings",
-        "_sums",
     )
 
     def __init__(
@@ -627,8 +626,6 @@ class Synthesizer:
         self._arrays = arrays
         self._masks = masks or _MaskArrays(model, arrays, settings.feather)
         self._cache = cache or _EnhanceCache(settings.cache_mb)
-        # The last few sums of enhanced regions (a few canvases; the sums of its images).
-        self._sums = self._cache.sums
         self._point_sets = _region_points(model, self.min_points)
         # Eq 12's target-independent half (centred matrices, Gram matrices), once per model.
         self._eq12 = {
@@ -900,7 +897,7 @@ class Synthesizer:
                 total += self._enhanced(int(r), int(p))
             return total
 
-        return self._sums.get(key, make)
+        return self._cache.sums.get(key, make)  # the cache's own few sums of its images
 
     def _steered_bands(self, selection: Selection, skip: np.ndarray) -> tuple[list, list]:
         """H0's selected bands and every level's selected steered sums, regions not in ``skip``.
