@@ -22,7 +22,6 @@ faces) is added to the actor's neutral points.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import warnings
 from collections.abc import Callable, Iterable, Iterator
@@ -346,15 +345,15 @@ def _choices(
     into the plan's one-byte array: 1008 frames of man-mouth took 2.4 s and
     1.2 GB as a list of selections, 0.8 s and 0.1 GB so.
     """
-    from .io import frame_threads, map_ordered
+    from .io import map_frames
 
-    raw = np.empty((0,), index)
+    g = synth.model.config.grid
+    n_groups = int(synth.group_of_band.max()) + 1
+    raw = np.empty((len(weights), n_groups, synth.n_regions, g, g), index)
     kinds = []
-    made = map_ordered(lambda w: synth.choices(w, mode), weights, frame_threads())
+    made = map_frames(lambda w: synth.choices(w, mode), weights)
     try:
         for t, (modes, first) in enumerate(made):
-            if t == 0:
-                raw = np.empty((len(weights), *first.shape), index)
             raw[t] = first
             kinds.append(modes)
     finally:  # a failed frame: the other threads stop here
@@ -559,15 +558,9 @@ def animate(
 
 def _render_all(synth: Synthesizer, made: Plan, progress: Progress | None) -> Iterator[np.ndarray]:
     """Every frame in order, two at a time where the machine allows (as ``render_drive``)."""
-    from .io import frame_threads, map_ordered, share_cores
+    from .io import map_frames
 
-    n = frame_threads()
-    made_frames = map_ordered(
-        lambda t: render(synth, made, t),
-        range(made.n_frames),
-        n,
-        initializer=functools.partial(share_cores, n),
-    )
+    made_frames = map_frames(lambda t: render(synth, made, t), range(made.n_frames))
     try:
         if progress is None:
             yield from made_frames

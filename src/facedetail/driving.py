@@ -6,7 +6,6 @@ reads, tracks, checks and retargets a drive the same way.
 
 from __future__ import annotations
 
-import functools
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -648,7 +647,7 @@ def render_drive(
     fill : {"blur", "reflect"}
         How :func:`facedetail.composite.posed` fills the border a head motion uncovers.
     threads : int, optional
-        Frames rendered at once (:func:`facedetail.io.map_ordered`; by default 2
+        Frames rendered at once (:func:`facedetail.io.map_frames`; by default 2
         on a machine with 2 cores or more), or 1 where numba's threading layer
         cannot run two at once (:func:`facedetail.io.frame_threads`).  The frames
         are the same whatever the count, and come in order.
@@ -687,13 +686,12 @@ def _render_span(
     from .animation import render
     from .composite import posed
     from .composite import side_by_side as beside
-    from .io import frame_threads, map_ordered, share_cores
+    from .io import map_frames
 
     def one(t: int) -> np.ndarray:
         return posed(render(synth, plan, t), drive.pose[t], fill)
 
-    n = frame_threads(threads)
-    made = map_ordered(one, drive.span, n, initializer=functools.partial(share_cores, n))
+    made = map_frames(one, drive.span, threads)
     loop = made if progress is None else progress(made, "frames", total=len(drive.span))
     left = driver_frames(drive) if side_by_side else None
     try:

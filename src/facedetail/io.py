@@ -63,6 +63,7 @@ import collections
 import contextlib
 import csv
 import errno
+import functools
 import io as _stdio
 import json
 import math
@@ -847,6 +848,21 @@ def share_cores(threads: int) -> None:
     import numba
 
     numba.set_num_threads(max(1, numba.config.NUMBA_NUM_THREADS // max(1, threads)))
+
+
+def map_frames(
+    function: Callable[[T], U], items: Iterable[T], wanted: int | None = None
+) -> Iterator[U]:
+    """:func:`map_ordered` over :func:`frame_threads` ``(wanted)`` threads that
+    :func:`share_cores`: how an animation's frames are made, whoever makes them.
+
+    Example
+    -------
+    >>> list(map_frames(abs, [-1, -2]))
+    [1, 2]
+    """
+    n = frame_threads(wanted)
+    return map_ordered(function, items, n, initializer=functools.partial(share_cores, n))
 
 
 def map_ordered(
