@@ -23,9 +23,10 @@ machine, one after the other in one process:
 - in subprocesses: resident memory of a process that loads the model and
   synthesizes every mode (peak ``VmHWM`` and current ``VmRSS``; not
   ``ru_maxrss``, which a child started by fork inherits from this large
-  process), and ``facedetail animate``
-  end to end from a track and from the video (H.264 encoding included;
-  tracking included for the video).
+  process), the plan of a long drive (the track ten times over: the peak's
+  growth while planning and the plan's bytes a frame), and ``facedetail
+  animate`` end to end from a track and from the video (H.264 encoding
+  included; tracking included for the video).
 
 ``--quick`` stops after the 480² per-stage table of the 22-prototype model
 (no goals): enough to see what one change to the per-frame path buys.
@@ -158,6 +159,44 @@ def _memory(model_path: Path, points: np.ndarray, work: Path) -> dict:
     return {"peak_mb": round(peak, 1), "resident_after_mb": round(now, 1)}
 
 
+_PLAN_MEMORY = """
+import pickle, sys, warnings
+import numpy as np
+from facedetail.animation import plan
+from facedetail.model_file import load_model
+from facedetail.synthesis import Synthesizer
+def status(key):
+    rows = [line.split() for line in open("/proc/self/status") if line.startswith(key)]
+    return int(rows[0][1]) / 1024
+synth = Synthesizer(load_model(sys.argv[1]))
+points = np.concatenate([np.load(sys.argv[2])] * int(sys.argv[3]))
+warnings.simplefilter("ignore")
+plan(synth, points[:50], "auto")  # numba, the threads
+before = status("VmRSS")
+made = plan(synth, points, "auto")
+print(len(points), before, status("VmHWM"), len(pickle.dumps(made)))
+"""
+
+
+def _plan_memory(model_path: Path, work: Path, repeats: int = 10) -> dict:
+    """The plan of a long drive (the track ``repeats`` times over): the process's peak
+    while planning over its resident size before, and the plan's own size per frame (a
+    plan grows with the drive; what it keeps a frame is what bounds a long one)."""
+    out = subprocess.run(
+        [sys.executable, "-c", _PLAN_MEMORY, str(model_path), str(work / "track.npy"),
+         str(repeats)],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    n, before, after, size = out.stdout.split()
+    n = int(n)
+    return {
+        "frames": n,
+        "peak_growth_mb": round(float(after) - float(before), 1),
+        "plan_kb_per_frame": round(int(size) / n / 1e3, 2),
+        "twenty_minutes_at_30fps_mb": round(int(size) / n * 36_000 / 1e6),
+    }
+
+
 def _animate(model_path: Path, drive: Path, work: Path, n_frames: int) -> float:
     out = work / "animate.mp4"
     cmd = [sys.executable, "-m", "facedetail.cli", "animate", str(model_path), "--drive",
@@ -241,6 +280,7 @@ def main() -> None:
     res.update(_edit_ms(synth, points, idx))
     if not args.skip_cli:
         res["memory"] = _memory(model_path, points[idx], work)
+        res["plan_memory"] = _plan_memory(model_path, work)
         npz = work / "track.npz"
         if not npz.exists():
             fps = float(getattr(open_source(clip), "fps", 30.0))

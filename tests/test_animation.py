@@ -202,7 +202,9 @@ def test_the_plan_is_a_small_plain_picklable_value(clip_plan, synth, syn):
     r, g = syn.model.n_regions, syn.model.config.grid
     assert p.n_frames == N_FRAMES and p.synthesis == synth.settings
     assert p.weights.shape == (N_FRAMES, r, syn.model.n_prototypes)
-    assert p.first.shape == (N_FRAMES, 1, r, g, g) and p.first.dtype == np.uint8
+    units = r + sum(len(t) for t in synth.support)
+    assert p.held.shape == (N_FRAMES, 1, units) and p.held.dtype == np.uint8
+    assert p.support.shape == (units - r,) and p.grid == g
     assert p.clamped.shape == (N_FRAMES, r) and not p.clamped.any()
     for f in dataclasses.fields(Plan):
         value = getattr(p, f.name)
@@ -210,9 +212,10 @@ def test_the_plan_is_a_small_plain_picklable_value(clip_plan, synth, syn):
             value, np.ndarray | str | int | tuple | SynthesisSettings | AnimationSettings
         ), f.name
     data = pickle.dumps(p)
-    # No model inside: per frame, the choices and fade steps of every (region, tile)
-    # in one byte each (3 x 24 x 64 x 64 B = 0.3 MB here) and the weights and targets.
-    assert len(data) < N_FRAMES * 0.35e6
+    # No model inside: per frame, the held choice of every region and of its tiles
+    # in its support in one byte each, and the weights and targets.
+    per_frame = units + p.weights[0].nbytes + p.targets[0].nbytes + p.residual[0].nbytes
+    assert len(data) < N_FRAMES * per_frame * 1.2 + 50_000
     back = pickle.loads(data)
     for f in dataclasses.fields(Plan):
         a, b = getattr(p, f.name), getattr(back, f.name)
@@ -220,6 +223,37 @@ def test_the_plan_is_a_small_plain_picklable_value(clip_plan, synth, syn):
             np.testing.assert_array_equal(a, b)
         else:
             assert a == b
+
+
+def test_choices_outside_a_regions_support_are_one_value(clip_plan, synth):
+    """Why the plan may keep one column per region for all its tiles outside its support."""
+    cells = synth.model.config.grid**2
+    some_outside = False
+    for mode in ("auto", "stats", "enhance"):
+        for w in clip_plan.weights[::6]:
+            _, first = synth.choices(w, mode)
+            flat = first.reshape(first.shape[0], synth.n_regions, cells)
+            for r, tiles in enumerate(synth.support):
+                values = np.delete(flat[:, r], tiles, axis=1)
+                some_outside |= values.size > 0
+                assert (values == values[:, :1]).all()
+    assert some_outside
+
+
+@pytest.mark.parametrize(("hold", "fade"), [(1, 0), (1, 1), (3, 1), (4, 4), (6, 3), (2, 2)])
+def test_plan_units_give_back_what_hold_choices_fades(clip_plan, hold, fade):
+    """Only the held choices are kept: the faded-from choice and the step follow from them."""
+    rng = np.random.default_rng(hold * 10 + fade)
+    raw = rng.integers(0, 3, (40, *clip_plan.held.shape[1:])).astype(np.uint8)
+    first, second, alpha = hold_choices(raw, hold, fade)
+    held = dataclasses.replace(clip_plan, held=second, fade_frames=min(fade, hold))
+    assert alpha.max() > 0 or fade == 0
+    for t in range(len(raw)):
+        got_first, got_second, step = held.units(t)
+        np.testing.assert_array_equal(got_first, first[t])
+        np.testing.assert_array_equal(got_second, second[t])
+        want = np.where(step > 0, step / (fade + 1), 0.0).astype(np.float32)
+        np.testing.assert_array_equal(want, alpha[t])
 
 
 def test_frames_rendered_in_any_order_equal_animate(clip_plan, synth, syn):
@@ -241,11 +275,13 @@ def test_plan_holds_choices_and_follows_the_weights(clip_plan, synth, syn):
     stiff = plan(
         synth, syn.points[:N_FRAMES], "enhance", AnimationSettings(lam=0.0, hold=8, fade=0)
     )
-    held = stiff.second[:, 0, :, 0, 0].astype(int)  # enhance: one choice per region
+    r = syn.model.n_regions
+    held = stiff.held[:, 0, :r].astype(int)  # enhance: one choice per region
+    assert all((stiff.tiles(u) == u[:, :r, None, None]).all() for u in stiff.held)
     for r in range(held.shape[1]):
         changes = np.flatnonzero(np.diff(held[:, r])) + 1
         assert np.all(np.diff(changes) >= 8)
-    assert (stiff.fade_step == 0).all()
+    assert all((stiff.units(t)[2] == 0).all() for t in range(N_FRAMES))
     # The fades are exactly hold_choices' weights (kept as steps).
     raw = np.stack([synth.select(w, "auto").first for w in p.weights])
     modes, first = synth.choices(p.weights[7], "auto")  # what the plan keeps of select
@@ -253,10 +289,13 @@ def test_plan_holds_choices_and_follows_the_weights(clip_plan, synth, syn):
     np.testing.assert_array_equal(first, raw[7])
     first, second, alpha = hold_choices(raw, p.animation.hold, p.animation.fade)
     assert alpha.max() > 0
-    np.testing.assert_array_equal(p.first, first)
-    np.testing.assert_array_equal(p.second, second)
+    # Kept as the held choices at the region columns and support units; what a frame
+    # fades from and how far follow from the frames before, spread back onto every tile.
     for t in range(N_FRAMES):
-        np.testing.assert_array_equal(p.fade(t), alpha[t])
+        sel = p.selection(t)
+        np.testing.assert_array_equal(sel.first, first[t])
+        np.testing.assert_array_equal(sel.second, second[t])
+        np.testing.assert_array_equal(sel.fade, alpha[t])
     # The plan's weights are what synthesize solves for that frame at λ = 0.
     np.testing.assert_array_equal(
         stiff.weights[10], synth.synthesize(syn.points[10], "enhance")[1].weights

@@ -144,13 +144,21 @@ class Plan:
     region_modes : ndarray of str, shape (T, R)
         How every region's high bands are made, per frame.
     group_of_band : ndarray of int, shape (F,)
-    first, second : ndarray of int, shape (T, Q, R, G, G)
+    grid : int
+        The tile grid's side G.
+    support : ndarray of int, shape (U,)
+        The units the plan keeps one by one: every region's tiles in its mask's
+        support, as ``region * G * G + tile`` (:attr:`Synthesizer.support`).
+    held : ndarray of int, shape (T, Q, R + U)
         The held choices (the smallest integer type that holds the prototype
-        count) and the ones they fade into.
-    fade_step : ndarray of int, shape (T, Q, R, G, G)
-        How far into its cross-fade every unit is (0 = not fading): the weight
-        of ``second`` is ``fade_step / (fade_frames + 1)`` (:meth:`fade`).
-        Kept as small integers, a quarter of the float weights' size.
+        count): first every region's choice outside its support (the same on
+        all those tiles, the region's top weight), then the ``support`` units'.
+        :meth:`tiles` spreads a frame's units back onto the (Q, R, G, G) tiles;
+        held apart, a tile outside the support would hold exactly what its
+        region's column holds.  What a frame fades from, and how far, follows
+        from the frames before (:meth:`units`), so it is not kept.  On
+        man-mouth that is 6,569 bytes a frame (24 regions, 6,545 tiles of
+        theirs) instead of 3 × 98,304.
     fade_frames : int
         Frames of a cross-fade (``min(fade, hold)``).
     residual : ndarray, shape (T, R)
@@ -168,9 +176,9 @@ class Plan:
     weights: np.ndarray
     region_modes: np.ndarray
     group_of_band: np.ndarray
-    first: np.ndarray
-    second: np.ndarray
-    fade_step: np.ndarray
+    grid: int
+    support: np.ndarray
+    held: np.ndarray
     fade_frames: int
     residual: np.ndarray
     clamped: np.ndarray
@@ -179,20 +187,54 @@ class Plan:
     def n_frames(self) -> int:
         return len(self.targets)
 
-    def fade(self, t: int) -> np.ndarray:
-        """Frame ``t``'s weight of ``second`` (float32, as :func:`hold_choices` gives it)."""
-        step = self.fade_step[t]
-        return np.where(step > 0, step / (self.fade_frames + 1), 0.0).astype(np.float32)
+    def tiles(self, units: np.ndarray, dtype: type | np.dtype | None = None) -> np.ndarray:
+        """One frame's units (Q, R + U), as :attr:`held` keeps them, on every tile (Q, R, G, G).
+
+        Example
+        -------
+        >>> second = p.tiles(p.held[0], np.int32)  # doctest: +SKIP
+        """
+        n_regions = self.model_shape[1]
+        out = np.empty((len(units), n_regions, self.grid * self.grid), dtype or units.dtype)
+        out[:] = units[:, :n_regions, None]
+        out.reshape(len(units), -1)[:, self.support] = units[:, n_regions:]
+        return out.reshape(len(units), n_regions, self.grid, self.grid)
+
+    def units(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Frame ``t``'s choice faded from, held choice and fade step at every unit (Q, R + U).
+
+        A change of a held choice starts its cross-fade, and two changes of a
+        unit are at least ``hold >= fade_frames`` frames apart: the last change
+        in the ``fade_frames`` frames up to ``t`` names what the unit fades
+        from and how far it is, as :func:`hold_choices` gives them (step ``k +
+        1`` at ``k`` frames after the change, 0 = not fading).
+
+        Example
+        -------
+        >>> first, second, step = p.units(12)  # doctest: +SKIP
+        """
+        second = self.held[t]
+        first = second.copy()
+        step = np.zeros(second.shape, np.min_scalar_type(self.fade_frames))
+        open_ = np.ones(second.shape, np.bool_)
+        for k in range(min(self.fade_frames, t)):
+            changed = open_ & (self.held[t - k] != self.held[t - k - 1])
+            first[changed] = self.held[t - k - 1][changed]
+            step[changed] = k + 1
+            open_ &= ~changed
+        return first, second, step
 
     def selection(self, t: int) -> Selection:
         """Frame ``t``'s selection, as :meth:`Synthesizer.canvas` takes it."""
+        first, second, step = self.units(t)
+        alpha = np.where(step > 0, step / (self.fade_frames + 1), 0.0).astype(np.float32)
         return Selection(
             self.weights[t],
             self.region_modes[t].tolist(),
             self.group_of_band,
-            self.first[t].astype(np.int32),
-            self.second[t].astype(np.int32),
-            self.fade(t),
+            self.tiles(first, np.int32),
+            self.tiles(second, np.int32),
+            self.tiles(alpha),  # float32, as hold_choices gives it
             self.residual[t],
         )
 
@@ -313,10 +355,9 @@ def plan(
         warnings.warn(span.message(), ClampWarning, stacklevel=2)
     used = np.stack([synth.mode_weights(w, mode) for w in weights])
     index = np.min_scalar_type(synth.model.n_prototypes - 1)
-    raw, region_modes = _choices(synth, used, mode, index)
-    frames = min(settings.fade, settings.hold)
-    # hold_choices, in the plan's own integer types (its fades as steps: equal, a test holds)
-    first, second, step = _held(raw, settings.hold, frames, np.min_scalar_type(frames))
+    support = _support(synth)
+    raw, region_modes = _choices(synth, used, mode, index, support)
+    _hold_in_place(raw, settings.hold)  # only the held choices are kept (Plan.units)
     return Plan(
         mode=mode,
         synthesis=synth.settings,
@@ -326,35 +367,50 @@ def plan(
         weights=used,
         region_modes=region_modes,
         group_of_band=synth.group_of_band,
-        first=first,
-        second=second,
-        fade_step=step,
-        fade_frames=frames,
+        grid=synth.model.config.grid,
+        support=support,
+        held=raw,
+        fade_frames=min(settings.fade, settings.hold),
         residual=miss,
         clamped=span.clamped,
     )
 
 
+def _support(synth: Synthesizer) -> np.ndarray:
+    """:attr:`Plan.support`: every region's tiles in its support, as ``region * G * G + tile``."""
+    cells = synth.model.config.grid**2
+    tiles = [r * cells + np.asarray(t, np.int64) for r, t in enumerate(synth.support)]
+    return np.concatenate(tiles)
+
+
 def _choices(
-    synth: Synthesizer, weights: np.ndarray, mode: Mode, index: np.dtype
+    synth: Synthesizer, weights: np.ndarray, mode: Mode, index: np.dtype, support: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Every frame's region kinds (T, R) and first choices (T, Q, R, G, G) as ``index``.
+    """Every frame's region kinds (T, R) and first choices (T, Q, R + U) as ``index``.
 
     :meth:`~facedetail.synthesis.Synthesizer.choices` of each frame, in frame
     threads (the frames are independent; their order is kept), written straight
-    into the plan's one-byte array: 1008 frames of man-mouth took 2.4 s and
-    1.2 GB as a list of selections, 0.8 s and 0.1 GB so.
+    into the plan's one-byte array at its units (:attr:`Plan.held`): a region's
+    tiles outside its support all take the region's top weight, so one of them
+    stands for all.  1008 frames of man-mouth took 2.4 s and 1.2 GB as a list
+    of selections, 0.8 s and 0.1 GB as every tile, and 7 MB so.
     """
     from .io import map_frames
 
-    g = synth.model.config.grid
+    n_regions, cells = synth.n_regions, synth.model.config.grid**2
     n_groups = int(synth.group_of_band.max()) + 1
-    raw = np.empty((len(weights), n_groups, synth.n_regions, g, g), index)
+    inside = np.zeros(n_regions * cells, np.bool_)
+    inside[support] = True
+    # A tile outside each region's support (any tile where the support is all of them:
+    # every tile is then a support unit, and the region's column is never spread).
+    outside = np.array([int(np.argmin(row)) for row in inside.reshape(n_regions, cells)])
+    columns = np.concatenate([np.arange(n_regions) * cells + outside, support])
+    raw = np.empty((len(weights), n_groups, len(columns)), index)
     kinds = []
     made = map_frames(lambda w: synth.choices(w, mode), weights)
     try:
         for t, (modes, first) in enumerate(made):
-            raw[t] = first
+            raw[t] = first.reshape(n_groups, -1)[:, columns]
             kinds.append(modes)
     finally:  # a failed frame: the other threads stop here
         made.close()
@@ -430,35 +486,39 @@ def hold_choices(
     if hold < 1 or fade < 0:
         raise ValueError("hold must be at least 1 and fade not negative")
     fade = min(fade, hold)
-    return _held(np.asarray(raw), hold, fade, np.float32)
+    return _held(np.asarray(raw), hold, fade)
 
 
-def _held(
-    raw: np.ndarray, hold: int, fade: int, step_type: type | np.dtype
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`hold_choices`; with an integer ``step_type`` the fades as steps instead.
-
-    A float ``step_type`` gives ``alpha``; an integer one the steps, ``alpha
-    = step / (fade + 1)`` (0: not fading).  ``first`` and ``second`` have
-    ``raw``'s type, so :func:`plan` hands in the choices as the plan keeps
-    them (one byte) and writes a quarter of the bytes (90,000 units a frame:
-    the writing was most of the time).
-    """
+def _held(raw: np.ndarray, hold: int, fade: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`hold_choices` (``fade`` at most ``hold``); ``first`` and ``second`` have
+    ``raw``'s type, ``alpha`` is float32."""
     first = np.empty(raw.shape, dtype=raw.dtype)  # C order: the kernel writes through views
     second = np.empty(raw.shape, dtype=raw.dtype)
-    step = np.empty(raw.shape, dtype=step_type)
+    alpha = np.empty(raw.shape, dtype=np.float32)
     if len(raw):
         flat = np.ascontiguousarray(raw.reshape(len(raw), -1))
         shape = flat.shape
-        as_alpha = np.issubdtype(step.dtype, np.floating)
         _hold_kernel(flat, hold, fade, first.reshape(shape), second.reshape(shape),
-                     step.reshape(shape), as_alpha)  # fmt: skip
-    return first, second, step
+                     alpha.reshape(shape), True)  # fmt: skip
+    return first, second, alpha
+
+
+def _hold_in_place(raw: np.ndarray, hold: int) -> None:
+    """:func:`hold_choices`' ``second`` written over ``raw`` (C order), what :func:`plan`
+    keeps: no other array a frame, however long the drive (:meth:`Plan.units`)."""
+    if len(raw):
+        flat = raw.reshape(len(raw), -1)  # a view: raw is C-contiguous
+        none = np.empty((0, 0), np.float32)
+        _hold_kernel(flat, hold, 0, none.astype(raw.dtype), flat, none, False)
 
 
 @numba.njit(cache=True, nogil=True)
-def _hold_kernel(raw, hold, fade, first, second, step, as_alpha):  # pragma: no cover
-    """:func:`_held` on (T, U) units: frames in order, units along the rows."""
+def _hold_kernel(raw, hold, fade, first, second, alpha, fades):  # pragma: no cover
+    """:func:`_held` on (T, U) units: frames in order, units along the rows.
+
+    ``second`` may be ``raw`` itself (a unit's value is read before it is
+    written); with ``fades`` False, ``first`` and ``alpha`` are not written.
+    """
     n_frames, n_units = raw.shape
     current = raw[0].copy()
     previous = raw[0].copy()
@@ -475,16 +535,15 @@ def _hold_kernel(raw, hold, fade, first, second, step, as_alpha):  # pragma: no 
             else:
                 s += 1
             since[u] = s
+            second[t, u] = c
+            if not fades:
+                continue
             if s < fade:
                 first[t, u] = previous[u]
-                if as_alpha:
-                    step[t, u] = (s + 1) / (fade + 1)  # float64, rounded once to the array's
-                else:
-                    step[t, u] = s + 1
+                alpha[t, u] = (s + 1) / (fade + 1)  # float64, rounded once to float32
             else:
                 first[t, u] = c
-                step[t, u] = 0
-            second[t, u] = c
+                alpha[t, u] = 0
 
 
 def retarget(
