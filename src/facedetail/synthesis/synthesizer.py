@@ -992,7 +992,12 @@ class Synthesizer:
             Use the shortcuts that linearity allows: the whole-face blend as a
             blend of the prototypes' images (the masks sum to one and the
             pyramid is linear, so it equals blending their bands), the
-            cache of pre-collapsed ``enhance`` regions, and (unless a region is
+            cache of pre-collapsed ``enhance`` regions when every region is an
+            ``enhance`` one (with another kind in the frame the gather and the
+            collapse run anyway: an ``enhance`` region in them costs its pixels'
+            gather, 0.4 ms for ``auto``'s on man-mouth, where a prototype the
+            cache does not hold costs a collapse of its own, 4 ms; one studio
+            edit went from 19.5 to 15.7 ms), and (unless a region is
             ``matched`` or a level's bands choose apart, ``stats_group="band"``)
             the prototypes' steered sums gathered instead of their bands
             (:meth:`_steered_bands`).  False computes every band and collapses
@@ -1015,7 +1020,7 @@ class Synthesizer:
         first = selection.first
         uniform = (first == first[:1, :, :1, :1]).all(axis=(0, 2, 3))
         static = enhance & uniform & (selection.fade.max(axis=(0, 2, 3)) == 0)
-        skip = static if precollapse else np.zeros_like(static)
+        skip = static if precollapse and enhance.all() else np.zeros_like(static)
         bands: list[np.ndarray | None] = [None] * pyr.n_bands
         lowest = pyr.band_shapes[-1]
         bands[-1] = self._blend(self._arrays.stacks[-1], self._masks.grids[lowest], w)
