@@ -800,3 +800,91 @@ def test_write_video_preset_trades_encoder_time_not_frames(tmp_path):
     with pytest.raises(ValueError, match="preset must be one of ultrafast, superfast"):
         write_video(tmp_path / "x.mp4", frames, 25.0, preset="quick")
     assert not (tmp_path / "x.mp4").exists()
+
+
+# ------------------------------------------------------------------ upright frames
+def _stored_turned(path, frames, degrees):
+    """An mp4 whose stored frames are ``frames`` and whose display matrix turns them."""
+    import av
+
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=10)
+        s.height, s.width = frames[0].shape[:2]
+        s.pix_fmt = "yuv420p"
+        s.options = {"crf": "12"}
+        s.set_display_rotation(degrees)
+        for f in frames:
+            c.mux(s.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(f), "rgb24")))
+        c.mux(s.encode(None))
+
+
+@pytest.mark.parametrize("degrees", [-90, 90, 180, 0])
+def test_a_videos_display_matrix_is_applied_as_opencv_applies_it(tmp_path, degrees):
+    rng = np.random.default_rng(1)
+    stored = [cv2.GaussianBlur(rng.integers(0, 256, (48, 64, 3), np.uint8), (0, 0), 3)] * 3
+    path = tmp_path / f"turned{degrees}.mp4"
+    _stored_turned(path, stored, degrees)
+    src = open_source(path)
+    frames = list(src.iter_frames())
+    upright = (64, 48) if degrees % 180 else (48, 64)
+    assert src.size == upright and all(f.shape[:2] == upright for f in frames) and len(frames) == 3
+    cap = cv2.VideoCapture(str(path))  # OpenCV turns by the display matrix itself
+    ok, bgr = cap.read()
+    cap.release()
+    assert ok and frames[0].flags.c_contiguous
+    assert np.abs(frames[0].astype(int) - bgr[..., ::-1]).mean() < 0.5
+
+
+def test_a_display_matrix_that_is_no_quarter_turn_is_refused(tmp_path):
+    path = tmp_path / "tilted.mp4"
+    _stored_turned(path, [np.zeros((32, 32, 3), np.uint8)] * 2, 45)
+    pattern = r"tilted\.mp4: its display matrix turns the picture by 4[45] degrees; .* quarter"
+    with pytest.raises(InputError, match=pattern):
+        open_source(path)
+
+
+def test_a_sideways_phone_clip_is_tracked_upright(tmp_path, man_mouth_frames):
+    """A portrait phone clip: landscape frames, a display matrix (dlib finds no face
+    in them as stored)."""
+    from facedetail.tracking import track_frames
+
+    upright = man_mouth_frames[:6, :, 40:440]  # 480 x 400
+    path = tmp_path / "phone.mp4"
+    _stored_turned(path, [np.rot90(f, 1) for f in upright], -90)  # shown turned clockwise
+    src = open_source(path)
+    assert src.size == (480, 400) and src.turns == 3
+    frames = np.stack(list(src.iter_frames()))
+    assert np.abs(frames.astype(int) - upright).mean() < 3  # the frames as filmed
+    _, found = track_frames(frames)
+    assert found.all()
+
+
+def test_an_exif_orientation_is_applied_as_opencv_applies_it(tmp_path):
+    from PIL import Image
+
+    rng = np.random.default_rng(2)
+    stored = cv2.GaussianBlur(rng.integers(0, 256, (40, 60, 3), np.uint8), (0, 0), 2)
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for tag in (1, 3, 6, 8):
+        img = Image.fromarray(stored)
+        exif = img.getexif()
+        exif[0x0112] = tag
+        img.save(folder / f"o{tag}.png" if tag == 1 else folder / f"o{tag}.jpg",
+                 exif=exif.tobytes(), quality=95)  # fmt: skip
+    for tag in (3, 6, 8):
+        got = open_source(folder / f"o{tag}.jpg")
+        image = next(got.iter_frames())
+        want = cv2.imread(str(folder / f"o{tag}.jpg"))[..., ::-1]  # imread applies EXIF
+        assert got.size == want.shape[:2] == ((60, 40) if tag in (6, 8) else (40, 60))
+        np.testing.assert_array_equal(image, want)
+    # One size for the folder, counted upright: a portrait photo beside landscape ones.
+    pattern = r"images differ in size: o1\.png is 60x40, o6\.jpg is 40x60"
+    with pytest.raises(InputError, match=pattern):
+        open_source(folder)
+    (folder / "o1.png").unlink()
+    (folder / "o3.jpg").unlink()
+    portraits = open_source(folder)  # o6 and o8: both 40 wide once upright
+    assert portraits.size == (60, 40)
+    for name, image in zip(portraits.names, portraits.iter_frames(), strict=True):
+        np.testing.assert_array_equal(image, cv2.imread(str(folder / name))[..., ::-1])

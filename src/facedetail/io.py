@@ -103,6 +103,7 @@ __all__ = [
     "audio_source",
     "check_output",
     "check_points_suffix",
+    "display_turns",
     "frame_threads",
     "map_ordered",
     "match_frame_size",
@@ -921,7 +922,11 @@ class FrameSource:
         A label for every frame (``"frame 12"`` or the file name).
     fps : float
     size : tuple of int
-        ``(height, width)`` of every frame.
+        ``(height, width)`` of every frame, upright (as a player shows it).
+    turns : int
+        Quarter turns counter-clockwise that bring a video's stored frames upright
+        (its display matrix, :func:`display_turns`); :meth:`iter_frames` gives
+        them turned.
     """
 
     path: Path
@@ -930,12 +935,13 @@ class FrameSource:
     fps: float
     size: tuple[int, int]
     files: list[Path] = field(default_factory=list)
+    turns: int = 0
 
     def __len__(self) -> int:
         return len(self.names)
 
     def iter_frames(self) -> Iterator[np.ndarray]:
-        """Every frame in order, RGB uint8 (H, W, 3), C-contiguous.
+        """Every frame in order, RGB uint8 (H, W, 3), C-contiguous, upright.
 
         A frame whose size differs from :attr:`size` (the file changed since
         it was opened) is an :class:`InputError` naming it.
@@ -968,12 +974,14 @@ class FrameSource:
                     raise InputError(
                         f"{self.path}: frame {count} cannot be decoded ({exc.__class__.__name__})"
                     ) from None
-                if (frame.height, frame.width) != tuple(self.size):
+                turns = display_turns(frame, self.path)
+                if _upright((frame.height, frame.width), turns) != tuple(self.size):
                     raise InputError(
                         f"{self.path}: frame {count} is {frame.width}x{frame.height}, the "
                         f"earlier frames {self.size[1]}x{self.size[0]}"
                     )
-                yield np.ascontiguousarray(frame.to_ndarray(format="rgb24"))
+                image = frame.to_ndarray(format="rgb24")
+                yield np.ascontiguousarray(np.rot90(image, turns) if turns else image)
                 count += 1
 
     def read(self, indices: Sequence[int]) -> list[np.ndarray]:
@@ -1015,18 +1023,38 @@ def _open_image(path: Path):
         raise InputError(f"{path}: not a readable image ({exc})") from None
 
 
+def _exif_orientation(img) -> int:
+    """An image's EXIF orientation tag (1-8; 1, as stored, when it has none or a damaged one)."""
+    try:
+        orientation = int(img.getexif().get(0x0112, 1))
+    except Exception:  # a damaged EXIF block: read as stored, as viewers do
+        return 1
+    return orientation if 1 <= orientation <= 8 else 1
+
+
+def _exif_turns(img) -> int:
+    """1 where an image's EXIF orientation swaps its sides (tags 5-8), else 0."""
+    return 1 if _exif_orientation(img) in (5, 6, 7, 8) else 0
+
+
 def _read_image(path: Path) -> np.ndarray:
-    """An image as RGB uint8 (H, W, 3), whatever its mode.
+    """An image as RGB uint8 (H, W, 3), whatever its mode, upright.
 
     Read through Pillow and converted by it: CMYK (JPEGs from print
     workflows) and palette images become true RGB (taking the first three
     channels of CMYK gave a colour negative); 16-bit images are scaled to 8
-    bits; floating-point images are taken as 0..1; alpha is dropped.
+    bits; floating-point images are taken as 0..1; alpha is dropped.  An EXIF
+    orientation (a phone's photo held portrait) is applied, as viewers and
+    OpenCV's ``imread`` do: otherwise dlib finds no face in it.
     """
+    from PIL import ImageOps
+
     img = _open_image(path)
     try:
         with img:
             img.load()
+            if _exif_orientation(img) != 1:
+                img = ImageOps.exif_transpose(img)
             mode = img.mode
             if mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
                 raw = np.asarray(img, dtype=np.float64) * (255.0 / 65535.0)
@@ -1047,8 +1075,46 @@ def _read_image(path: Path) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
+def display_turns(frame, path: str | os.PathLike) -> int:
+    """Quarter turns counter-clockwise (0-3) that show a decoded video frame upright.
+
+    A phone films portrait video as landscape frames and a display matrix
+    saying how to turn them (PyAV's ``VideoFrame.rotation``, degrees
+    counter-clockwise); players apply it, decoders do not.  Without it dlib
+    finds no face in a sideways clip.  ``np.rot90(image, turns)`` is the
+    upright frame: OpenCV's own reading of the matrix gives the same pixels
+    (a test holds it).
+
+    Raises
+    ------
+    InputError
+        For a rotation that is not a quarter turn.
+
+    Example
+    -------
+    >>> class Frame:
+    ...     rotation = -90  # a phone held upright: turn the stored frame clockwise
+    >>> display_turns(Frame(), "clip.mp4")
+    3
+    """
+    degrees = float(getattr(frame, "rotation", 0) or 0)
+    turns = round(degrees / 90.0)
+    if abs(degrees - 90.0 * turns) > 1.0:
+        raise InputError(
+            f"{path}: its display matrix turns the picture by {degrees:g} degrees; facedetail "
+            "reads quarter turns only (re-encode it upright)"
+        )
+    return turns % 4
+
+
+def _upright(shape: tuple[int, int], turns: int) -> tuple[int, int]:
+    """``(height, width)`` of a stored frame once turned by ``turns`` quarter turns."""
+    return (shape[1], shape[0]) if turns % 2 else shape
+
+
 def _open_video(path: Path) -> FrameSource:
-    """Scan the video once: frame count, one size for all frames (refused otherwise), fps."""
+    """Scan the video once: frame count, one upright size for all frames (refused otherwise),
+    fps, and the display matrix's quarter turns (:func:`display_turns`)."""
     import av
 
     try:
@@ -1059,8 +1125,11 @@ def _open_video(path: Path) -> FrameSource:
             fps = float(stream.average_rate or stream.guessed_rate or 30.0)
             count = 0
             size = None
+            turns = 0
             for frame in container.decode(video=0):
-                shape = (frame.height, frame.width)
+                if size is None:
+                    turns = display_turns(frame, path)
+                shape = _upright((frame.height, frame.width), display_turns(frame, path))
                 if size is None:
                     size = shape
                 elif shape != size:
@@ -1078,7 +1147,8 @@ def _open_video(path: Path) -> FrameSource:
         raise InputError(f"{path}: the video has no frames")
     if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
         fps = 30.0
-    return FrameSource(path, "video", [f"frame {i}" for i in range(count)], fps, size)
+    names = [f"frame {i}" for i in range(count)]
+    return FrameSource(path, "video", names, fps, size, turns=turns)
 
 
 def _open_folder(path: Path) -> FrameSource:
@@ -1088,7 +1158,7 @@ def _open_folder(path: Path) -> FrameSource:
     size = None
     for f in files:
         with _open_image(f) as img:
-            shape = (img.height, img.width)
+            shape = _upright((img.height, img.width), _exif_turns(img))
         if size is None:
             size = shape
         elif shape != size:
