@@ -118,6 +118,10 @@ from warp_accuracy import WARPS
 
 BLINK = 0.35
 """An eye counts as closed below this fraction of its clip's median opening."""
+OPEN = 0.6
+"""For ``corr_open_eyes``: an eye counts as closing below this fraction of its median opening."""
+OPEN_MARGIN = 3
+"""For ``corr_open_eyes``: measured frames on each side of a closing eye left out too."""
 MOVES = 5.0
 """A driver moves a feature when its 5-95 % spread is at least this many times the jitter."""
 GOAL_CORR = 0.8
@@ -172,6 +176,24 @@ def _features(marks: np.ndarray, measure=independent.features) -> dict[str, np.n
             for f, v in measure(lm).items():
                 out[f][i] = v
     return out
+
+
+def open_eyes(drv: dict[str, np.ndarray], margin: int = OPEN_MARGIN) -> np.ndarray:
+    """Measured frames away from the driver's blinks (MediaPipe's eye openings).
+
+    Frames where either eye is below :data:`OPEN` of its median opening, and
+    ``margin`` frames on each side, are left out: there dlib slides the eye
+    corners along the closing lid (6-10 px on the men's blinks, where
+    MediaPipe's stay), which moves every brow height measured from them.
+    """
+    closing = np.zeros(len(drv["eye_right"]), bool)
+    for eye in ("eye_right", "eye_left"):
+        closing |= drv[eye] < OPEN * np.nanmedian(drv[eye])
+    near = closing.copy()
+    for s in range(1, margin + 1):
+        near[s:] |= closing[:-s]
+        near[:-s] |= closing[s:]
+    return ~near
 
 
 def _spread(v: np.ndarray) -> float:
@@ -361,6 +383,7 @@ def measure_pair(
             "driver": {f: round(v, 4) for f, v in d_drv_neutral.items()},
             "actor": {f: round(v, 4) for f, v in d_actor_neutral.items()},
         },
+        "driver_trackers_corr": {f: _corr(drv[f], d_drv[f]) for f in FEATURES},
         "identity_actor_own_frames": own,
         "identity_actor_vs_driver": (
             round(ident.distance(d_actor, d_driver), 3)
@@ -373,6 +396,8 @@ def measure_pair(
         out_marks = marks[1 + j * m : 1 + (j + 1) * m]
         out = _features(out_marks)
         corr = {f: _corr(drv[f], out[f]) for f in FEATURES}
+        keep = open_eyes(drv)
+        corr_open = {f: _corr(drv[f][keep], out[f][keep]) for f in FEATURES}
         to_actor, to_driver, missing = [], [], 0
         for t in sample:
             d = ident.descriptor(outputs[row][t])
@@ -431,6 +456,8 @@ def measure_pair(
         result["rows"][row] = {
             "corr": corr,
             "goal_corr": {f: corr[f] is not None and corr[f] >= GOAL_CORR for f in moves},
+            "corr_open_eyes": corr_open,
+            "open_eye_frames": int(keep.sum()),
             "output_range": {f: _spread(v) for f, v in out.items()},
             "identity_to_actor_mean": round(float(np.mean(to_actor)), 3) if to_actor else None,
             "identity_to_actor_max": round(float(np.max(to_actor)), 3) if to_actor else None,

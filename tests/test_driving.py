@@ -446,7 +446,25 @@ def test_an_actor_with_parted_neutral_lips_closes_them_with_the_driver():
     assert np.allclose(_gaps(got, LIPS), [[0.0] * 3, [0.0] * 3, [5.0] * 3], atol=1e-9)
 
 
-def test_markers_are_transferred_by_the_similarity_alone():
+def test_the_drivers_brow_motion_reaches_the_actor_unscaled_on_its_own_side():
+    """Issue 13's brows: each brow's motion, in the actor's frame, is the driver's, whatever
+    the driver's size, tilt and head motion (no scale, clamp or smoothing, no side swapped)."""
+    from facedetail.driving import retarget_features
+
+    model = synthetic_model().model
+    actor, scheme = model.points[0], model.scheme
+    right, left = list(range(17, 22)), list(range(22, 27))
+    # The driver: the actor twice its size, tilted by 10 degrees, elsewhere in the frame.
+    to_driver = _similarity(10.0, 2.0, 40.0, -25.0, actor.mean(0))
+    head = _similarity(-4.0, 1.1, 6.0, 3.0, actor.mean(0) * 2)  # a head motion of frame 3
+    deltas = np.zeros((4, 68, 2))
+    deltas[1, right] = (0.0, -3.0)  # in the actor's frame: the right brow 3 px up
+    deltas[2, left] = (0.0, 2.0)  # the left one 2 px down
+    deltas[3, right], deltas[3, left] = (0.5, -1.5), (0.0, -1.0)
+    driver = np.stack([apply_affine(to_driver, actor + d) for d in deltas])
+    driver[3] = apply_affine(head, driver[3])
+    got = retarget_features(driver, 0, actor, scheme)
+    assert np.allclose(got - actor, deltas, atol=1e-9)
     from facedetail.animation import retarget
     from facedetail.driving import retarget_features
     from facedetail.landmarks import scheme_for
