@@ -44,7 +44,13 @@ Driver frames and output frames are re-tracked with MediaPipe's face mesh
   its median (a full blink), the output's opening of that eye there as a
   fraction of the actor's neutral opening, and how many of them are below
   :data:`BLINK` too (closed); ``deepest``: the same at the driver's most
-  closed frame.
+  closed frame;
+- ``driver_trackers_corr``: MediaPipe's features of the driver's frames
+  against dlib's (the track the drive is made from).  A drive carries what
+  dlib saw, so where the two trackers disagree on the driver, ``corr`` cannot
+  be expected much above this, whatever the transfer and the warp do;
+- ``corr_open_eyes``: ``corr`` over the measured frames away from the
+  driver's blinks (:func:`open_eyes`; ``open_eye_frames`` of them).
 
 And, to tell a wrong target from a warp that misses it, the same features in
 facedetail's own point scheme (dlib's 68 points), ``dlib``:
@@ -95,6 +101,42 @@ against driver MediaPipe: eyes 0.65-0.87, brows 0.45-0.85) while the outputs fol
 their targets (0.84-0.98).  Where an output misses its target (man-mouth by
 woman-frown's eyes, 0.66-0.85), the weights give the eye regions man-mouth's blink
 prototypes, whose closed eyes dlib's points call half open.
+
+Issue 13's brows (every frame, today's default models; ``*``: a feature the driver moves):
+the three misses are bounded by what MediaPipe and dlib agree the driver's brows did.
+
+=========================  ============================  =========  ===========
+actor by driver            corr: mouth, eyes, brows      trackers,  away from
+                                                         brows      blinks
+=========================  ============================  =========  ===========
+man-mouth by woman-eyes    .67 .98* .94* .97* .95*       .89 .93    .98 .99
+man-mouth by woman-frown   .96* .93* .88* .87* .87*      .88 .89    .85 .83
+man-pucker by woman-eyes   .37 .98* .96* .96* .97*       .89 .93    .99 .99
+man-pucker by woman-frown  .98* .91* .92* .91* .91*      .88 .89    .90 .92
+woman-eyes by man-mouth    .99* .90* .84* .33 .44*       .54 .45    .10 .35
+woman-eyes by man-pucker   .94* .87* .84* .90* .86*      .82 .85    .95 .87
+woman-frown by man-mouth   .98* .90* .83* .23 .29*       .54 .45    .08 .21
+woman-frown by man-pucker  .97* .93* .85* .79* .83*      .82 .85    .91 .85
+=========================  ============================  =========  ===========
+
+The transfer is not where they are lost: the target's brows follow the driver's dlib
+brows exactly (``target_vs_driver`` 0.999-1.0, the same ranges, each on its own side),
+and the outputs put them where the targets say (dlib again, ``output_vs_target``
+0.93-0.99; Lucas–Kanade flow of the output frames, ``brow_flow.py``, 0.85-0.99 away from
+blinks, but 0.52 for woman-frown's left brow by man-mouth, where it moves 3 px).  It is
+dlib's reading of the men's brows.  man-mouth's move 2-3 px (0.02-0.03 interocular, 4.6
+and 5.8 times MediaPipe's jitter, so only the left one counts as moved): by the image's
+own flow they rise about 3 px above the eye corners while the mouth opens wide (frames
+110-155), and MediaPipe sees that (flow against MediaPipe 0.54 / 0.81 away from blinks)
+where dlib reads them going down (0.29 / 0.44); and on every blink dlib slides the outer
+eye corners 6-10 px inwards along the closing lid (MediaPipe's stay), which lifts its
+brow height 0.06-0.09, three times MediaPipe's.  man-pucker's right brow dlib reads
+rising twice as far as the flow does (0.063 against 0.029), with the same blink lift;
+woman-frown by man-pucker's right brow reaches 0.91 away from those blinks.  A fix
+belongs to the tracking (the brows and the eye corners of a closing eye taken from the
+image, as the lids are), not to the transfer; with the brows alone moved by the flow
+(the corners still dlib's), man-mouth's target brows would correlate with MediaPipe's
+0.65 instead of 0.54 / 0.44.
 
 Prints one JSON object; ``{"skipped": reason}`` when the MediaPipe venv is missing.
 """
