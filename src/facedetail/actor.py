@@ -682,7 +682,9 @@ def build_from_track(
     config.validate()
     choice.validate()
     if not track.found.any():
-        raise InputError(f"{source.path}: no face found in any of its {len(track.found)} frames")
+        from .tracking import no_face_error
+
+        raise no_face_error(source.path, len(track.found))
     try:
         scheme = scheme_for(track.n_points, track.stable, getattr(track, "scheme", None))
     except ValueError as exc:

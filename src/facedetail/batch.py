@@ -620,7 +620,9 @@ def _source_track(spec: _Spec):
         note = how_tracked(spec.args.smooth, source.kind, gaze, lids)
     found = track.found
     if not found.any():
-        raise InputError(f"{source.path}: no face found in any of its {len(found)} frames")
+        from .tracking import no_face_error
+
+        raise no_face_error(source.path, len(found))
     if not found.all():
         warnings.warn(
             f"no whole face in {int((~found).sum())} of {len(found)} frames "

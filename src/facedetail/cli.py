@@ -56,10 +56,10 @@ def _say(message: str) -> None:
 
 def _missing(names: Sequence[str], found, path, what: str) -> None:
     """Name the frames without a (whole) face, or refuse a clip that has none."""
-    from .tracking import frames_named
+    from .tracking import frames_named, no_face_error
 
     if not found.any():
-        raise InputError(f"{path}: no face found in any of its {len(found)} frames")
+        raise no_face_error(path, len(found))
     if not found.all():
         _say(
             f"no whole face in {int((~found).sum())} of {len(found)} frames "

@@ -544,7 +544,9 @@ def load_drive(
         )
     found = track.found
     if not found.any():
-        raise InputError(f"{path}: no face found in any of its {len(found)} frames")
+        from .tracking import no_face_error
+
+        raise no_face_error(path, len(found))
     if not 0 <= driver_neutral < len(found):
         raise InputError(
             f"--driver-neutral {driver_neutral} is out of range: {path} has {len(found)} frames"

@@ -38,6 +38,7 @@ from ._lids import (
 )
 from ._lips import uncross_lips
 from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smooth_track
+from ._upright import no_face_error
 
 __all__ = [
     "DEFAULT_SMOOTH",
@@ -62,6 +63,7 @@ __all__ = [
     "inside_frame",
     "interpolate_missing",
     "landmark_flow",
+    "no_face_error",
     "smooth_track",
     "track_around",
     "track_frames",
