@@ -608,10 +608,14 @@ def choose_prototypes(source, track, scheme: PointScheme, choice: PrototypeChoic
     if choice.frames is None:
         chosen = select_prototypes(track.points, scheme.stable, choice.count, neutral, found)
         if len(chosen) < MIN_PROTOTYPES:
+            from .tracking import turned_hint
+
+            # Faces in few frames: perhaps dlib's misses of a clip stored turned.
+            hint = turned_hint(source.path) if found.mean() < 0.5 else ""
             raise InputError(
                 f"{source.path}: only {len(chosen)} distinct "
                 f"prototype(s) could be chosen from {int(found.sum())} frames with a face: "
-                f"need at least {MIN_PROTOTYPES}"
+                f"need at least {MIN_PROTOTYPES}{hint}"
             )
         if len(chosen) < choice.count:
             warnings.warn(

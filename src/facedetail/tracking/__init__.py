@@ -38,7 +38,7 @@ from ._lids import (
 )
 from ._lips import uncross_lips
 from ._stabilize import DEFAULT_SMOOTH, interpolate_missing, landmark_flow, smooth_track
-from ._upright import no_face_error
+from ._upright import no_face_error, turned_hint
 
 __all__ = [
     "DEFAULT_SMOOTH",
@@ -68,6 +68,7 @@ __all__ = [
     "track_around",
     "track_frames",
     "track_source",
+    "turned_hint",
     "uncross_lids",
     "uncross_lips",
     "wants_gaze",

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["no_face_error"]
+__all__ = ["no_face_error", "turned_hint"]
 
 SAMPLED = 4
 """Frames of a face-less clip tried in the other orientations (the first, then every 10th)."""
@@ -38,23 +38,34 @@ def no_face_error(path: str | os.PathLike, n_frames: int) -> InputError:
     Returns
     -------
     InputError
-        ``"PATH: no face found in any of its N frames"``, and where dlib finds
-        a face in the sampled frames turned a quarter or half turn, which turn
-        and an ffmpeg filter that makes it.
+        ``"PATH: no face found in any of its N frames"`` and :func:`turned_hint`.
 
     Example
     -------
     >>> str(no_face_error("markers.csv", 3))
     'markers.csv: no face found in any of its 3 frames'
     """
-    message = f"{path}: no face found in any of its {n_frames} frames"
+    return InputError(f"{path}: no face found in any of its {n_frames} frames{turned_hint(path)}")
+
+
+def turned_hint(path: str | os.PathLike) -> str:
+    """``"; turned ... upright)"`` where dlib finds a face in a clip's sampled frames turned a
+    quarter or half turn (which turn, and an ffmpeg filter that makes it), else ``""``.
+
+    For the refusals of a clip with no face, or with faces in too few frames.
+
+    Example
+    -------
+    >>> turned_hint("markers.csv")
+    ''
+    """
     turns = _turn_with_a_face(path)
-    if turns:
-        message += (
-            f"; turned {_TURNS[turns]} its frames show one: the clip is stored turned "
-            f"(e.g. ffmpeg -i IN -vf {_TRANSPOSE[turns]} OUT turns it upright)"
-        )
-    return InputError(message)
+    if not turns:
+        return ""
+    return (
+        f"; turned {_TURNS[turns]} its frames show one: the clip is stored turned "
+        f"(e.g. ffmpeg -i IN -vf {_TRANSPOSE[turns]} OUT turns it upright)"
+    )
 
 
 def _turn_with_a_face(path: str | os.PathLike) -> int:
