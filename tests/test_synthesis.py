@@ -216,6 +216,47 @@ def test_the_blend_by_tile_rows_is_the_definition(shape):
     np.testing.assert_array_equal(serial, _blend_rows(stacks, grid_, blend, w))
 
 
+@pytest.mark.parametrize("group", [0, 1])
+def test_the_six_plane_gather_is_the_generic_one_bit_for_bit(group):
+    """The interleaved full-resolution gather against the generic kernel and a numpy sum."""
+    from facedetail.synthesis import _kernels
+
+    rng = np.random.default_rng(12 + group)
+    n, h, w, r, g = 5, 9, 11, 3, 4
+    planes = rng.standard_normal((6, n, h, w)).astype(np.float32)
+    index = rng.integers(0, r, (3, h, w)).astype(np.int32)
+    weight = rng.random((3, h, w)).astype(np.float32)
+    weight[2, :4] = 0.0  # pixels of two regions only
+    weight[1:, :, :2] = 0.0  # and of one
+    weight[:, 0, 0] = 0.0  # and of none
+    first = rng.integers(0, n, (2, r, g, g)).astype(np.int32)
+    second = rng.integers(0, n, (2, r, g, g)).astype(np.int32)
+    fade = rng.choice([0.0, 0.25, 0.5], (2, r, g, g)).astype(np.float32)
+    tile_row = (np.arange(h) * g // h).astype(np.int32)
+    tile_col = (np.arange(w) * g // w).astype(np.int32)
+    skip = np.array([False, True, False])
+    args = (index, weight, tile_row, tile_col, first, second, fade, skip)
+    generic, six = np.empty((6, h, w), np.float32), np.empty((6, h, w), np.float32)
+    _kernels._gather_bands_kernel(planes, np.full(6, group), *args, generic)
+    _kernels._gather_six_kernel(
+        np.ascontiguousarray(planes.transpose(1, 2, 3, 0)), group, *args, six
+    )
+    np.testing.assert_array_equal(six, generic)
+    ref = np.zeros((6, h, w))
+    for j in range(3):
+        for y in range(h):
+            for x in range(w):
+                rr, ty, tx = index[j, y, x], tile_row[y], tile_col[x]
+                if weight[j, y, x] == 0 or weight[: j + 1, y, x].min() == 0 or skip[rr]:
+                    continue
+                a = fade[group, rr, ty, tx]
+                v = planes[:, first[group, rr, ty, tx], y, x]
+                u = planes[:, second[group, rr, ty, tx], y, x]
+                ref[:, y, x] += weight[j, y, x] * ((1 - a) * v + a * u)
+    np.testing.assert_allclose(six, ref, rtol=1e-5, atol=1e-6)
+    assert np.abs(ref).max() > 0.5 and (ref == 0).any()
+
+
 def test_the_serial_blend_kernel_is_the_parallel_one():
     from facedetail.synthesis import _kernels
 

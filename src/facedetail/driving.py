@@ -505,7 +505,7 @@ def load_drive(
     """
     from .animation import retarget as by_similarity
     from .io import audio_source, open_source
-    from .tracking import interpolate_missing, track_source
+    from .tracking import interpolate_missing, no_face_error, track_source
 
     if pose not in POSES:
         raise InputError(f"--pose must be one of {', '.join(POSES)}, got {pose!r}")
@@ -544,8 +544,6 @@ def load_drive(
         )
     found = track.found
     if not found.any():
-        from .tracking import no_face_error
-
         raise no_face_error(path, len(found))
     if not 0 <= driver_neutral < len(found):
         raise InputError(

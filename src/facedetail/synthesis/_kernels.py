@@ -79,6 +79,60 @@ def _gather_bands_kernel(
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
+def _gather_six_kernel(
+    stacks, group, index, weight, tile_row, tile_col, first, second, fade, skip, out
+):  # pragma: no cover - compiled
+    """:func:`_gather_bands_kernel` of six planes that share choice group ``group``, from a
+    stack laid out (n, h, w, 6): the full-resolution head of the steered sums.
+
+    A pixel's six values of one prototype are one 24-byte run instead of six
+    reads a plane apart, and they add up in six scalars instead of in
+    ``out``: 6.1 → 4.4 ms a frame of man-mouth on one thread (the generic
+    kernel on this layout, summing in a small array, took 6.7).  The same
+    float32 and float64 steps as the generic kernel, so the same bits.
+    """
+    k_max, h, w = index.shape
+    for y in numba.prange(h):
+        ty = tile_row[y]
+        for x in range(w):
+            tx = tile_col[x]
+            a0 = a1 = a2 = a3 = a4 = a5 = np.float32(0.0)
+            for j in range(k_max):
+                wgt = weight[j, y, x]
+                if wgt == 0.0:
+                    break
+                r = index[j, y, x]
+                if skip[r]:
+                    continue
+                p = first[group, r, ty, tx]
+                a = fade[group, r, ty, tx]
+                v = stacks[p, y, x]
+                if a > 0.0:
+                    u = stacks[second[group, r, ty, tx], y, x]
+                    wa = wgt * (1.0 - a)
+                    wb = wgt * a
+                    a0 = np.float32(a0 + (wa * v[0] + wb * u[0]))
+                    a1 = np.float32(a1 + (wa * v[1] + wb * u[1]))
+                    a2 = np.float32(a2 + (wa * v[2] + wb * u[2]))
+                    a3 = np.float32(a3 + (wa * v[3] + wb * u[3]))
+                    a4 = np.float32(a4 + (wa * v[4] + wb * u[4]))
+                    a5 = np.float32(a5 + (wa * v[5] + wb * u[5]))
+                else:
+                    a0 = np.float32(a0 + wgt * v[0])
+                    a1 = np.float32(a1 + wgt * v[1])
+                    a2 = np.float32(a2 + wgt * v[2])
+                    a3 = np.float32(a3 + wgt * v[3])
+                    a4 = np.float32(a4 + wgt * v[4])
+                    a5 = np.float32(a5 + wgt * v[5])
+            out[0, y, x] = a0
+            out[1, y, x] = a1
+            out[2, y, x] = a2
+            out[3, y, x] = a3
+            out[4, y, x] = a4
+            out[5, y, x] = a5
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _blend_kernel(stack, index, weight, region_weights, skip, out):  # pragma: no cover
     k_max, h, w = index.shape
     n = stack.shape[0]

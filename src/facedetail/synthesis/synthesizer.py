@@ -401,6 +401,13 @@ class _ModelArrays:
         for shape, members in self.bands_by_shape.items():  # views: no second copy
             for k, f in enumerate(members):
                 stacks[f] = self.stacks_by_shape[shape][k]
+        # The full-resolution head once more, a pixel's six planes side by side, for the
+        # gather (``_kernels._gather_six_kernel``; 68 MB on man-mouth, 2 ms a frame less).
+        self.head_six = {
+            shape: np.ascontiguousarray(head.transpose(1, 2, 3, 0))
+            for shape, (head, _) in self.steered_by_shape.items()
+            if head.shape[0] == 6
+        }
         self.stacks = stacks
         self.n_high = self.pyramid.n_bands - 1
         self.sigma = np.ascontiguousarray(  # (tiles, prototypes, bands): one tile contiguous
@@ -913,7 +920,7 @@ class Synthesizer:
         for shape, (planes, plane_band) in self._arrays.steered_by_shape.items():
             out = self._selected(
                 planes, selection.group_of_band[plane_band], self._masks.grids[shape], selection,
-                skip,
+                skip, self._arrays.head_six.get(shape),
             )  # fmt: skip
             _place(out, plane_band, h0, sums)
         return h0, sums
@@ -938,12 +945,15 @@ class Synthesizer:
         grid: _BandGrid,
         selection: Selection,
         skip: np.ndarray,
+        six: np.ndarray | None = None,
     ) -> np.ndarray:
         """Every band of ``stacks`` (B, n, h, w) as the selection makes it, regions joined.
 
         A region takes its tile's chosen prototype (``groups``: each band's choice
         group), cross-faded, or its weights' blend where its kind blends
-        (``blend``, ``matched``); regions in ``skip`` add nothing.
+        (``blend``, ``matched``); regions in ``skip`` add nothing.  ``six``: the
+        same six planes laid out (n, h, w, 6) (``_ModelArrays.head_six``), which
+        the gather reads when they share one choice group.
         """
         blend = np.array([m in ("blend", "matched") for m in selection.modes])
         weights = selection.weights.astype(np.float64)
@@ -952,9 +962,13 @@ class Synthesizer:
                 return _blend_rows(stacks, grid, blend, weights)
             return np.zeros((stacks.shape[0], *stacks.shape[2:]), np.float32)
         out = np.empty((stacks.shape[0], *stacks.shape[2:]), np.float32)
-        _kernels._gather_bands_kernel(
-            stacks,
-            groups,
+        if six is not None and bool((groups == groups[0]).all()):
+            gather, source, group = _kernels._gather_six_kernel, six, int(groups[0])
+        else:
+            gather, source, group = _kernels._gather_bands_kernel, stacks, groups
+        gather(
+            source,
+            group,
             grid.index,
             grid.weight,
             grid.tile_row,
