@@ -167,6 +167,31 @@ def eye_openings(lm: np.ndarray) -> tuple[float, float]:
     return out[0], out[1]
 
 
+def lid_gaps(lm: np.ndarray) -> tuple[float, float]:
+    """(right, left) signed lid gap (px): the three upper/lower lid pairs along the face's up.
+
+    :func:`eye_openings` takes each pair's distance, which on a shut eye is what
+    the mesh leaves between two points on the one lid line: their offset along
+    it (the pairs are not one above the other when the lids meet) and any
+    crossing.  On man-mouth's own shut eyes that reads 0.29-0.37 of his neutral
+    opening, where woman-eyes' shut eyes read a median 0.13-0.19 of hers: the
+    smaller eye's shut lids read a third open.  Along the up direction (perpendicular to the line
+    between the eye centres, as :func:`brow_heights`), the offset counts for
+    nothing and crossed lids read below zero.
+    """
+    r = lm[list(RIGHT_EYE["corners"])].mean(0)
+    left = lm[list(LEFT_EYE["corners"])].mean(0)
+    across = (left - r) / np.linalg.norm(left - r)
+    up = np.array([across[1], -across[0]])
+    if np.dot(up, lm[10] - (r + left) / 2) < 0:  # 10: forehead
+        up = -up
+    out = []
+    for eye in (RIGHT_EYE, LEFT_EYE):
+        up_pts, lo_pts = lm[list(eye["upper"])], lm[list(eye["lower"])]
+        out.append(float(((up_pts - lo_pts) @ up).mean()))
+    return out[0], out[1]
+
+
 def brow_heights(lm: np.ndarray) -> tuple[float, float]:
     """(right, left) brow height (px): brow centroid above its eye's centre.
 

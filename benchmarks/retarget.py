@@ -242,12 +242,33 @@ def _spread(v: np.ndarray) -> float:
     return round(float(np.nanpercentile(v, 95) - np.nanpercentile(v, 5)), 4)
 
 
-def _blinks(drv: dict, out: dict, actor: dict | None) -> dict:
+def _lid_gaps(marks: np.ndarray) -> dict[str, np.ndarray]:
+    """Each eye's signed lid gap (:func:`independent.lid_gaps`, interocular units) per frame."""
+    out = {eye: np.full(len(marks), np.nan) for eye in ("eye_right", "eye_left")}
+    for i, lm in enumerate(marks):
+        if not np.isnan(lm).any():
+            io = independent.interocular(lm)
+            for eye, v in zip(out, independent.lid_gaps(lm), strict=True):
+                out[eye][i] = v / io
+    return out
+
+
+def _blinks(
+    drv: dict,
+    out: dict,
+    actor: dict | None,
+    out_signed: dict | None = None,
+    actor_signed: dict | None = None,
+) -> dict:
     """At the driver's closed-eye frames: the driver's and the output's eye openings.
 
     The driver's as a fraction of its median opening, the output's as a
     fraction of the actor's neutral opening (its median would say nothing
-    where a drive keeps the eyes narrowed most of the time).
+    where a drive keeps the eyes narrowed most of the time).  With
+    ``out_signed`` and ``actor_signed`` (:func:`_lid_gaps`) the same for the
+    signed lid gap (``output_closed_signed``): the distances of ``out`` read a
+    shut eye as open by what the mesh leaves between its points on the lid
+    line, a third of a man's small eye.
     """
     res = {}
     for eye in ("eye_right", "eye_left"):
@@ -270,6 +291,13 @@ def _blinks(drv: dict, out: dict, actor: dict | None) -> dict:
                 ),
             },
         }
+        if out_signed is not None and actor_signed is not None:
+            signed = out_signed[eye][closed] / actor_signed[eye]
+            res[eye]["output_ratio_signed_there"] = [round(float(r), 2) for r in signed]
+            res[eye]["output_closed_signed"] = int((signed < BLINK).sum())
+            res[eye]["deepest"]["output_ratio_signed"] = round(
+                float(out_signed[eye][deepest] / actor_signed[eye]), 3
+            )
     return res
 
 
@@ -397,6 +425,9 @@ def measure_pair(
         images += outputs[row]
     marks = independent.track(images)
     neutral = independent.features(marks[0]) if not np.isnan(marks[0]).any() else None
+    neutral_signed = (
+        {eye: v[0] for eye, v in _lid_gaps(marks[:1]).items()} if neutral is not None else None
+    )
 
     ident = independent.Identity()
     d_actor = ident.descriptor(model.neutral_frame)
@@ -494,7 +525,7 @@ def measure_pair(
         dlib_part["output_min"] = {
             f: round(float(np.nanmin(d_out[f])), 4) for f in ("mouth", "eye_right", "eye_left")
         }
-        blinks = _blinks(drv, out, neutral)
+        blinks = _blinks(drv, out, neutral, _lid_gaps(out_marks), neutral_signed)
         result["rows"][row] = {
             "corr": corr,
             "goal_corr": {f: corr[f] is not None and corr[f] >= GOAL_CORR for f in moves},

@@ -37,3 +37,22 @@ def test_features_of_a_drawn_face():
     assert f["eye_right"] == pytest.approx(6 / 40) and f["eye_left"] == pytest.approx(6 / 40)
     assert f["brow_right"] == pytest.approx(10 / 40)
     assert f["brow_left"] == pytest.approx(12 / 40)
+
+
+def test_lid_gaps_read_a_shut_eye_shut_where_the_distances_read_it_open():
+    lm = np.zeros((478, 2))
+    lm[10] = [50, 20]
+    for eye, cx in ((independent.RIGHT_EYE, 30.0), (independent.LEFT_EYE, 70.0)):
+        lm[list(eye["corners"])] = [[cx - 8, 50], [cx + 8, 50]]
+        lm[list(eye["upper"])] = [[cx - 4, 47], [cx, 47], [cx + 4, 47]]
+        lm[list(eye["lower"])] = [[cx - 4, 53], [cx, 53], [cx + 4, 53]]
+    assert independent.lid_gaps(lm) == pytest.approx((6.0, 6.0))  # open: as the distances
+    # Shut: every lid point on the line y = 50, each upper point 3 px along from its lower
+    # one, and the left eye's upper lid 1 px below its lower lid (crossed).
+    for eye, dy in ((independent.RIGHT_EYE, 0.0), (independent.LEFT_EYE, 1.0)):
+        cx = lm[list(eye["corners"])].mean(0)[0]
+        lm[list(eye["upper"])] = [[cx - 4, 50 + dy], [cx, 50 + dy], [cx + 4, 50 + dy]]
+        lm[list(eye["lower"])] = [[cx - 1, 50], [cx + 3, 50], [cx + 7, 50]]
+    right, left = independent.eye_openings(lm)
+    assert right == pytest.approx(3.0) and left == pytest.approx(np.hypot(3, 1))
+    assert independent.lid_gaps(lm) == pytest.approx((0.0, -1.0))

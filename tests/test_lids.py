@@ -9,12 +9,14 @@ from conftest import clip_path
 
 from facedetail.errors import InputError
 from facedetail.tracking import (
+    DEFAULT_SMOOTH,
     DlibTracker,
     IrisTracker,
     LidTracker,
     correct_lids,
     eye_apertures,
     gaze_tracker,
+    track_frames,
 )
 from facedetail.tracking._lids import (
     APERTURE_SCALE,
@@ -22,7 +24,9 @@ from facedetail.tracking._lids import (
     REFLECTION_SOFTNESS,
     REFLECTION_THRESHOLD,
     check_eye_shapes,
+    closed_gaps,
     eye_reflections,
+    keep_closed,
     uncross_lids,
 )
 
@@ -203,6 +207,72 @@ def test_the_trackers_finish_uncrosses_smoothed_lids():
     assert out[0, 68].tolist() == pytest.approx([60.0, 57.5])
 
 
+class FixedEyes:
+    """A ``dlib68`` tracker that finds :data:`LOOSE_EYE` in every frame (dlib's loose outline)."""
+
+    scheme_name, n_points = "dlib68", 68
+
+    def __call__(self, frame):
+        return eye_image(0.0)[1]
+
+    def reset(self):
+        pass
+
+
+def test_closed_gaps_name_the_pairs_the_correction_closed():
+    frame, points = eye_image(0.0)
+    shut = closed_gaps(points, correct_lids(frame, points))
+    assert shut == pytest.approx([gap(correct_lids(frame, points))] * 4, abs=1e-9)
+    opened, points = eye_image(0.35)
+    assert np.isnan(closed_gaps(points, correct_lids(opened, points))).all()
+
+
+def test_keep_closed_closes_only_wider_pairs_and_moves_the_upper_lid_most():
+    _, points = eye_image(0.0)  # every pair 18 px apart, the eyes 60 px wide
+    bound = np.array([[0.1, 0.5, np.nan, 0.0]])
+    out = keep_closed(points[None], bound)[0]
+    assert out[41, 1] - out[37, 1] == pytest.approx(6.0)  # 0.1 eye widths
+    assert out[37, 1] - points[37, 1] == pytest.approx((1 - LOWER_SHARE) * 12.0)
+    np.testing.assert_array_equal(out[[38, 40, 43, 47]], points[[38, 40, 43, 47]])  # wide enough
+    assert out[46, 1] == pytest.approx(out[44, 1])  # shut
+    rest = [i for i in range(68) if i not in (37, 41, 44, 46)]
+    np.testing.assert_array_equal(out[rest], points[rest])
+
+
+def test_the_finish_keeps_a_short_blinks_corrected_lids():
+    # Open, open, a one-frame blink, open, open, tracked frame by frame; then a smoothed
+    # track whose blink the smoothing pulled back to dlib's loose lids: the finish shuts it
+    # again as far as the correction did, and leaves the frames it did not correct.
+    frames = [eye_image(a)[0] for a in (0.35, 0.35, 0.0, 0.35, 0.35)]
+    tracker = LidTracker(FixedEyes())
+    corrected = [tracker(f) for f in frames]
+    smoothed = np.stack([eye_image(0.0)[1]] * 5)
+    smoothed[:, :36] += 0.25  # the smoothing moves other points too: they stay
+    out = tracker.finish(smoothed)
+    assert gap(corrected[2]) < 0.05 < gap(smoothed[2])
+    assert gap(out[2]) == pytest.approx(gap(corrected[2]), abs=1e-9)
+    np.testing.assert_array_equal(out[[0, 1, 3, 4]], smoothed[[0, 1, 3, 4]])
+    np.testing.assert_array_equal(out[2, :36], smoothed[2, :36])
+    # The records are used once: the next track starts afresh.
+    np.testing.assert_array_equal(tracker.finish(smoothed), uncross_lids(smoothed))
+
+
+def test_finish_reads_the_last_frames_tracked_and_only_uncrosses_without_them():
+    frames = [eye_image(a)[0] for a in (0.0, 0.35)]
+    _, loose = eye_image(0.0)
+    tracker = LidTracker(FixedEyes())
+    for f in frames:  # an earlier track (never finished, as without smoothing), then this one
+        tracker(f)
+    tracker(frames[1])
+    tracker(frames[0])
+    track = np.stack([loose, loose])
+    out = tracker.finish(track)
+    np.testing.assert_array_equal(out[0], track[0])  # the open frame: not closed
+    assert gap(out[1]) < 0.05  # the shut one
+    assert tracker._closed == []
+    np.testing.assert_array_equal(tracker.finish(track), uncross_lids(track))  # nothing left
+
+
 def test_extra_points_are_kept():
     frame, points = eye_image(0.0)
     more = np.vstack([points, [[5.0, 6.0], [7.0, 8.0]]])
@@ -322,6 +392,22 @@ def test_real_shut_eyes_come_out_shut(man_mouth):
             shut = gap_of(out, first) / np.median(open_gaps[:, eye])
             assert shut < 0.2, (k, first, shut)
             assert gap_of(points, first) / np.median(open_gaps[:, eye]) > 0.35  # dlib's own
+
+
+def test_real_short_blinks_stay_shut_when_smoothed():
+    # man-mouth's blinks last 2-4 frames: smoothed, the corrected lids kept up to 0.27 of
+    # the open gap; kept to the correction, they stay below 0.2 (as each frame on its own).
+    from facedetail.io import open_source
+
+    source = open_source(clip_path("man-mouth"))
+    for span in (range(86, 104), range(178, 196)):
+        frames = source.read(list(span))
+        points, found = track_frames(frames, LidTracker(DlibTracker()), smooth=DEFAULT_SMOOTH)
+        assert found.all()
+        for first in (36, 42):
+            opened = np.median([gap_of(p, first) for p in points[:6]])
+            for k in (k for k in MAN_MOUTH_SHUT if k in span):
+                assert gap_of(points[span.index(k)], first) / opened < 0.2, (k, first)
 
 
 def test_real_open_eyes_stay_open(man_mouth):

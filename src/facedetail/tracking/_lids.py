@@ -74,9 +74,11 @@ __all__ = [
     "REFLECTION_THRESHOLD",
     "LidTracker",
     "check_eye_shapes",
+    "closed_gaps",
     "correct_lids",
     "eye_apertures",
     "eye_reflections",
+    "keep_closed",
     "uncross_lids",
 ]
 
@@ -358,6 +360,92 @@ def correct_lids(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
     return uncross_lids(out)
 
 
+def closed_gaps(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """The lid gaps (eye widths) of the pairs that :func:`correct_lids` closed, NaN elsewhere.
+
+    Parameters
+    ----------
+    before, after : ndarray, shape (N, 2)
+        dlib's points and :func:`correct_lids`'s (``N >= 48``).
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        For 37-41, 38-40, 43-47 and 44-46: the corrected gap across the corner
+        line over the eye width where it is narrower than dlib's, else NaN.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> p = np.zeros((68, 2))
+    >>> p[36:42] = p[42:48] = [[0, 0], [3, -2], [6, -2], [9, 0], [6, 2], [3, 2]]
+    >>> q = p.copy()
+    >>> q[[37, 41], 1] = [-0.5, 0.4]  # the first pair of each eye closed to 0.9 px
+    >>> q[[43, 47], 1] = [-0.5, 0.4]
+    >>> closed_gaps(p, q).round(2).tolist()
+    [0.1, nan, 0.1, nan]
+    """
+    out = np.full(4, np.nan)
+    k = 0
+    for eye, pairs in zip(EYES, _PAIRS, strict=True):
+        d = after[eye[3]] - after[eye[0]]
+        width = float(np.linalg.norm(d))
+        across = np.array([-d[1], d[0]]) / max(width, 1e-12)
+        for up, lo in pairs:
+            now = float((after[lo] - after[up]) @ across)
+            was = float((before[lo] - before[up]) @ across)
+            if width >= 1.0 and now < was:
+                out[k] = max(now, 0.0) / width
+            k += 1
+    return out
+
+
+def keep_closed(points: np.ndarray, closed: np.ndarray) -> np.ndarray:
+    """A track's lid pairs closed to at most the given gaps (eye widths), where given.
+
+    Parameters
+    ----------
+    points : ndarray, shape (T, N, 2)
+        dlib's points (``N >= 48``), a track.
+    closed : ndarray, shape (T, 4)
+        Per frame, the largest gap of 37-41, 38-40, 43-47 and 44-46 over the eye
+        width (:func:`closed_gaps`); NaN: no bound.
+
+    Returns
+    -------
+    ndarray, shape (T, N, 2)
+        A copy: a wider pair's upper point moves ``1 - LOWER_SHARE`` of the
+        excess down across the corner line, the lower point the rest up.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> p = np.zeros((1, 68, 2))
+    >>> p[0, 36:42] = p[0, 42:48] = [[0, 0], [3, -2], [6, -2], [9, 0], [6, 2], [3, 2]]
+    >>> out = keep_closed(p, np.array([[0.0, np.nan, np.nan, np.nan]]))
+    >>> out[0, [37, 41], 1].round(2).tolist(), out[0, [38, 40], 1].tolist()
+    ([0.8, 0.8], [-2.0, 2.0])
+    """
+    out = np.array(points, dtype=np.float64)
+    bound = np.asarray(closed, dtype=np.float64)
+    for t, r in zip(*np.nonzero(np.isfinite(bound)), strict=True):
+        p = out[t]
+        if not np.isfinite(p[36:48]).all():
+            continue
+        eye = EYES[r // 2]
+        up, lo = _PAIRS[r // 2][r % 2]
+        d = p[eye[3]] - p[eye[0]]
+        width = float(np.linalg.norm(d))
+        if width < 1.0:
+            continue
+        across = np.array([-d[1], d[0]]) / width
+        excess = float((p[lo] - p[up]) @ across) - bound[t, r] * width
+        if excess > 0:
+            p[up] += (1.0 - LOWER_SHARE) * excess * across
+            p[lo] -= LOWER_SHARE * excess * across
+    return out
+
+
 def uncross_lids(points: np.ndarray) -> np.ndarray:
     """dlib points with each crossed lid pair (upper lid below the lower) met where they cross.
 
@@ -520,24 +608,47 @@ class LidTracker:
         from ._dlib import dlib68_base
 
         self.base = dlib68_base(base, "the lid correction needs dlib's 68 points")
+        self._closed: list[np.ndarray] = []
 
     def __call__(self, frame: np.ndarray) -> np.ndarray | None:
         """dlib's 68 points of the face in ``frame`` with corrected lids, or None."""
         pts = self.base(frame)
+        shut = np.full(4, np.nan)
+        self._closed.append(shut)
         if pts is None:
             return None
         pts = np.asarray(pts, dtype=np.float64)
         if not np.isfinite(pts[36:48]).all():
             return pts
-        return correct_lids(frame, pts)
+        out = correct_lids(frame, pts)
+        shut[:] = closed_gaps(pts, out)
+        return out
 
     def reset(self) -> None:
-        """Forget the base tracker's state."""
+        """Forget the base tracker's state and the frames tracked so far."""
         self.base.reset()
+        self._closed = []
 
     def finish(self, points: np.ndarray) -> np.ndarray:
-        """A smoothed track's crossed lid pairs met again (:func:`uncross_lids`).
+        """A smoothed track's lids closed as far as the image closed them, then uncrossed.
 
-        The smoothing moves every point on its own and can cross a shut eye's lids.
+        The smoothing (:func:`~facedetail.tracking.smooth_track`) moves every point
+        on its own: it pulls a short blink's corrected lids back towards the
+        open frames around it (a blink of 2-4 frames, as man-mouth's, keeps
+        0.13-0.27 of the open gap instead of the 0-0.14 the correction gave),
+        and it can cross a shut eye's lids.  So where :func:`correct_lids`
+        closed a lid pair in a frame tracked since the last ``finish`` (or
+        :meth:`reset`), the smoothed pair is closed to the corrected gap (in
+        eye widths) if it is wider, the upper lid moving ``1 - LOWER_SHARE``
+        of the way (:func:`keep_closed`); pairs the correction left as dlib had
+        them keep the smoothing.  Then crossed pairs meet (:func:`uncross_lids`).
+        ``points`` are taken to be the track of the last ``len(points)`` frames
+        tracked (as :func:`~facedetail.tracking.track_frames` calls it); with fewer
+        frames tracked than that, only the uncrossing applies.
         """
-        return uncross_lids(points)
+        closed, self._closed = self._closed, []
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim == 3 and 0 < len(pts) <= len(closed):
+            # track_frames calls the tracker once per frame, then finishes: the last frames.
+            pts = keep_closed(pts, np.stack(closed[-len(pts) :]))
+        return uncross_lids(pts)
