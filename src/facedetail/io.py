@@ -1127,11 +1127,10 @@ def _open_video(path: Path) -> FrameSource:
             size = None
             turns = 0
             for frame in container.decode(video=0):
+                frame_turns = display_turns(frame, path)
+                shape = _upright((frame.height, frame.width), frame_turns)
                 if size is None:
-                    turns = display_turns(frame, path)
-                shape = _upright((frame.height, frame.width), display_turns(frame, path))
-                if size is None:
-                    size = shape
+                    size, turns = shape, frame_turns
                 elif shape != size:
                     raise InputError(
                         f"{path}: frame {count} is {shape[1]}x{shape[0]}, the earlier frames "
