@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import threading
 import time
 import warnings
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 from typing import Literal, get_args
@@ -353,7 +355,10 @@ class _ModelArrays:
         self.pyramid = model.pyramid()
         canvas = model.canvas_shape
         n = model.n_prototypes
-        bands = [self.pyramid.decompose(model.images[i, ..., 0]) for i in range(n)]
+        # The prototypes' transforms release the GIL: two at a time on two cores.
+        with ThreadPoolExecutor(min(2, os.cpu_count() or 1)) as pool:
+            bands = list(pool.map(lambda i: self.pyramid.decompose(model.images[i, ..., 0]),
+                                  range(n)))  # fmt: skip
         stacks = [
             np.ascontiguousarray(np.stack([b[f] for b in bands]), dtype=np.float32)
             for f in range(self.pyramid.n_bands)

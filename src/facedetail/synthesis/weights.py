@@ -38,7 +38,9 @@ array([0.75, 0.25])
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -356,15 +358,29 @@ def _per_set(
     prototype matrix (m, n), ``b`` the set's target vector(s) (m,) or (T, m),
     ``row_weights`` the set's points' weights, one per coordinate (m,), or None.
     """
-    loop: Iterable = range(len(sets)) if progress is None else progress(range(len(sets)), "weights")
-    weights, misses = [], []
-    for s in loop:
+
+    def one(s: int) -> tuple[np.ndarray, np.ndarray]:
         idx = sets[s]
         a = protos[:, idx].reshape(len(protos), -1).T
         b = points[..., idx, :].reshape(*points.shape[:-2], -1)
         w = solve(a, b, _rows(point_weights, idx))
-        weights.append(w)
-        misses.append(rms_miss(a, w, b))
+        return w, rms_miss(a, w, b)
+
+    loop: Iterable = range(len(sets)) if progress is None else progress(range(len(sets)), "weights")
+    if points.ndim == 2:  # one frame: a few microseconds a set, no threads
+        solved: Iterable = map(one, range(len(sets)))
+    else:  # a clip: the compiled QP releases the GIL, sets two at a time (24 on man-mouth:
+        # 0.47 -> 0.27 s for 1008 frames); each set on its own, so the same weights
+        pool = ThreadPoolExecutor(min(2, os.cpu_count() or 1))
+        solved = pool.map(one, range(len(sets)))
+    try:
+        weights, misses = [], []
+        for _, (w, miss) in zip(loop, solved, strict=True):
+            weights.append(w)
+            misses.append(miss)
+    finally:
+        if points.ndim != 2:
+            pool.shutdown(wait=True, cancel_futures=True)
     return np.stack(weights, axis=-2), np.stack(misses, axis=-1)
 
 
