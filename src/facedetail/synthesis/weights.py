@@ -368,19 +368,13 @@ def _per_set(
 
     loop: Iterable = range(len(sets)) if progress is None else progress(range(len(sets)), "weights")
     if points.ndim == 2:  # one frame: a few microseconds a set, no threads
-        solved: Iterable = map(one, range(len(sets)))
-    else:  # a clip: the compiled QP releases the GIL, sets two at a time (24 on man-mouth:
-        # 0.47 -> 0.27 s for 1008 frames); each set on its own, so the same weights
-        pool = ThreadPoolExecutor(min(2, os.cpu_count() or 1))
-        solved = pool.map(one, range(len(sets)))
-    try:
-        weights, misses = [], []
-        for _, (w, miss) in zip(loop, solved, strict=True):
-            weights.append(w)
-            misses.append(miss)
-    finally:
-        if points.ndim != 2:
-            pool.shutdown(wait=True, cancel_futures=True)
+        solved = [one(s) for s in loop]
+    else:  # a clip: the compiled QP releases the GIL, so two sets at a time (24 on man-mouth:
+        # 0.47 -> 0.29 s for 1008 frames); each set on its own, so the same weights
+        with ThreadPoolExecutor(min(2, os.cpu_count() or 1)) as pool:
+            solved = [w for _, w in zip(loop, pool.map(one, range(len(sets))), strict=True)]
+    weights = [w for w, _ in solved]
+    misses = [miss for _, miss in solved]
     return np.stack(weights, axis=-2), np.stack(misses, axis=-1)
 
 
