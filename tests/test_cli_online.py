@@ -174,12 +174,17 @@ def test_animate_self_and_retargeted(model_file, short_clip, man_mouth_frames, t
         "yes",
         "--mode",
         "enhance",
+        "--preset",
+        "ultrafast",
         "-q",
     )
     assert code == 0
     assert "no whole face in 3 of 16 frames (frame 5, frame 6, frame 7): interpolated" in err
     assert "retargeted: yes" in text
     assert len(list(iio.imiter(tmp_path / "g.mp4", plugin="pyav"))) == 16
+    # The preset reached x264 (its settings, written into the stream: ultrafast has no CABAC).
+    assert b"cabac=0" in (tmp_path / "g.mp4").read_bytes()
+    assert b"cabac=1" in out.read_bytes()  # the default, veryfast
 
 
 def test_animate_bad_parameters(model_file, short_track, tmp_path, capsys):
@@ -195,6 +200,9 @@ def test_animate_bad_parameters(model_file, short_track, tmp_path, capsys):
         capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.mp4", "--smooth", "4"
     )
     assert_one_line_error(code, err, "--smooth applies to dlib's tracking of a driving video")
+    with pytest.raises(SystemExit) as exc:  # argparse's own refusal of a choice
+        run(capsys, "animate", model_file, "--drive", pts, "-o", tmp_path / "a.mp4", "--preset", "")
+    assert exc.value.code == 2 and "invalid choice: ''" in capsys.readouterr().err
     assert not (tmp_path / "a.mp4").exists()
 
 

@@ -283,10 +283,11 @@ def cmd_animate(args) -> int:
     made = plan(synth, drive.points, args.mode, anim, progress=_progress(args.quiet))
     frames = render_drive(synth, made, drive, args.side_by_side, progress=_progress(args.quiet))
     if frames_dir is None:
-        count = write_video(out, frames, drive.fps, audio=drive.audio)
+        count = write_video(out, frames, drive.fps, audio=drive.audio, preset=args.preset)
     else:
         with atomic_dir(frames_dir) as tmp:
-            count = write_video(out, _also_png(frames, tmp), drive.fps, audio=drive.audio)
+            frames = _also_png(frames, tmp)
+            count = write_video(out, frames, drive.fps, audio=drive.audio, preset=args.preset)
     dt = time.perf_counter() - t0
     print(
         f"{out}: {count} frames at {drive.fps:g} fps, mode {args.mode}, lambda {anim.lam:g}, "

@@ -234,6 +234,8 @@ def _evaluate_rows():
 
 
 def _animate_rows():
+    from .io import PRESETS
+
     return [
         (
             "--drive",
@@ -272,6 +274,13 @@ def _animate_rows():
         ),
         ("--start", "first frame of the drive to render (default: 0)", {"type": int}),
         ("--end", "frame after the last to render (default: the end)", {"type": int}),
+        (
+            "--preset",
+            "x264's speed preset: the same quality at crf 16, faster presets take less CPU "
+            "and write larger files (superfast on man-mouth: 3.8 against 5.1 ms a frame, "
+            "2.8 times the bytes)",
+            {"choices": PRESETS, "default": "veryfast"},
+        ),
     ]
 
 
