@@ -61,7 +61,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
-from ._iris import EYES, PATCH_EYE_WIDTH, check_eyes, eye_patch
+from ._iris import EYES, PATCH_EYE_WIDTH, _eye_frames, check_eyes, eye_patch
 from ._lips import meet_crossed
 
 __all__ = [
@@ -387,10 +387,7 @@ def closed_gaps(before: np.ndarray, after: np.ndarray) -> np.ndarray:
     """
     out = np.full(4, np.nan)
     k = 0
-    for eye, pairs in zip(EYES, _PAIRS, strict=True):
-        d = after[eye[3]] - after[eye[0]]
-        width = float(np.linalg.norm(d))
-        across = np.array([-d[1], d[0]]) / max(width, 1e-12)
+    for (_, _, across, width), pairs in zip(_eye_frames(after), _PAIRS, strict=True):
         for up, lo in pairs:
             now = float((after[lo] - after[up]) @ across)
             was = float((before[lo] - before[up]) @ across)
@@ -428,21 +425,17 @@ def keep_closed(points: np.ndarray, closed: np.ndarray) -> np.ndarray:
     """
     out = np.array(points, dtype=np.float64)
     bound = np.asarray(closed, dtype=np.float64)
-    for t, r in zip(*np.nonzero(np.isfinite(bound)), strict=True):
-        p = out[t]
-        if not np.isfinite(p[36:48]).all():
-            continue
-        eye = EYES[r // 2]
-        up, lo = _PAIRS[r // 2][r % 2]
-        d = p[eye[3]] - p[eye[0]]
-        width = float(np.linalg.norm(d))
-        if width < 1.0:
-            continue
-        across = np.array([-d[1], d[0]]) / width
-        excess = float((p[lo] - p[up]) @ across) - bound[t, r] * width
-        if excess > 0:
-            p[up] += (1.0 - LOWER_SHARE) * excess * across
-            p[lo] -= LOWER_SHARE * excess * across
+    ok = np.isfinite(out[:, 36:48]).all(axis=(-1, -2))
+    frames = _eye_frames(np.where(ok[:, None, None], out, 0.0))  # corners: never moved here
+    k = 0
+    for (_, _, across, width), pairs in zip(frames, _PAIRS, strict=True):
+        for up, lo in pairs:
+            excess = ((out[:, lo] - out[:, up]) * across).sum(-1) - bound[:, k] * width
+            move = ok & (width >= 1.0) & np.isfinite(bound[:, k]) & (excess > 0)
+            excess = np.where(move, excess, 0.0)[:, None]
+            out[:, up] += (1.0 - LOWER_SHARE) * excess * across
+            out[:, lo] -= LOWER_SHARE * excess * across
+            k += 1
     return out
 
 
@@ -487,12 +480,9 @@ def uncross_lids(points: np.ndarray) -> np.ndarray:
             f"got shape {pts.shape}"
         )
     ok = np.isfinite(pts[..., 36:48, :]).all(axis=(-1, -2))
-    for eye, pairs in zip(EYES, _PAIRS, strict=True):
-        d = np.where(ok[..., None], pts[..., eye[3], :] - pts[..., eye[0], :], 0.0)
-        width = np.linalg.norm(d, axis=-1)
-        wide = ok & (width >= 1.0)
-        across = np.stack([-d[..., 1], d[..., 0]], axis=-1) / np.maximum(width, 1.0)[..., None]
-        meet_crossed(pts, pairs, across, wide)
+    frames = _eye_frames(np.where(ok[..., None, None], pts, 0.0))  # corners: never moved here
+    for (_, _, across, width), pairs in zip(frames, _PAIRS, strict=True):
+        meet_crossed(pts, pairs, across, ok & (width >= 1.0))
     return pts
 
 
