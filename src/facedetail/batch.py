@@ -746,8 +746,7 @@ def _join_body(spec: _Spec, summary: _Result, *chunks: _Result) -> _Result:
     from .io import write_video
 
     paths = [c.value for c in chunks if c.value is not None]
-    preset = getattr(spec.args, "preset", "veryfast")  # animate's --preset, as the CLI's
-    count = write_video(spec.output, _chunk_frames(paths), summary.value, preset=preset)
+    count = write_video(spec.output, _chunk_frames(paths), summary.value, preset=spec.args.preset)
     if count != summary.frames:
         raise RuntimeError(f"joined {count} frames of {summary.frames}")
     shutil.rmtree(spec.chunks, ignore_errors=True)
