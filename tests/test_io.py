@@ -802,6 +802,21 @@ def test_write_video_preset_trades_encoder_time_not_frames(tmp_path):
     assert not (tmp_path / "x.mp4").exists()
 
 
+def test_write_video_threads_reach_x264(tmp_path):
+    from facedetail.io import write_video
+
+    frames = [np.full((128, 128, 3), 10 * k, np.uint8) for k in range(3)]  # 8 macroblock rows
+    for threads in (1, 2):  # x264 writes its settings into the stream: "threads=1 ..."
+        out = tmp_path / f"t{threads}.mp4"
+        assert write_video(out, frames, 25.0, threads=threads) == 3
+        assert f" threads={threads} ".encode() in out.read_bytes()
+    assert write_video(tmp_path / "auto.mp4", frames, 25.0, threads=0) == 3
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="threads must be a whole number >= 0"):
+            write_video(tmp_path / "x.mp4", frames, 25.0, threads=bad)
+    assert not (tmp_path / "x.mp4").exists()
+
+
 # ------------------------------------------------------------------ upright frames
 def _stored_turned(path, frames, degrees):
     """An mp4 whose stored frames are ``frames`` and whose display matrix turns them."""

@@ -2024,6 +2024,7 @@ def write_video(
     audio: AudioSource | None = None,
     ahead: int = AHEAD,
     preset: Preset = "veryfast",
+    threads: int = 1,
 ) -> int:
     """Encode RGB uint8 frames as H.264 (yuv420p) with PyAV, atomically, with their sound.
 
@@ -2057,6 +2058,16 @@ def write_video(
         5.4 ms of CPU a frame against ``medium``'s 13.0 and 14.2, for 0.5 dB
         less PSNR (43.9 / 42.8 dB) and a 9 % smaller file, which leaves the
         cores to the synthesis.
+    threads : int
+        x264's threads; 0 lets it choose (1.5 a core).  One by default: when the
+        frames are synthesized, the synthesis keeps both cores busy and x264's
+        frame threads only add work.  Encoding 1008 frames of man-mouth's
+        animation (decided) took 4.0 s of CPU on one thread against 4.3–4.8 on
+        x264's choice, and woman-frown's clip (confirmed) 2.9 against 3.0–3.2,
+        for files 2–4 % smaller; the 1008-frame ``facedetail animate`` took
+        17.0 s against 17.2–17.6.  The encoded stream depends on the thread
+        count, so batch's join of rendered chunks keeps the default, and writes
+        the file ``animate`` writes.
 
     Returns
     -------
@@ -2077,6 +2088,8 @@ def write_video(
         raise InputError(f"{path}: the video must end in {', '.join(VIDEO_OUTPUT_SUFFIXES)}")
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        raise ValueError(f"threads must be a whole number >= 0, got {threads!r}")
     count = 0
     sound: _Audio | None = None
     try:
@@ -2095,7 +2108,11 @@ def write_video(
                         )
                         stream.width, stream.height = w + w % 2, h + h % 2
                         stream.pix_fmt = "yuv420p"
-                        stream.options = {"crf": str(crf), "preset": preset}
+                        stream.options = {
+                            "crf": str(crf),
+                            "preset": preset,
+                            "threads": str(threads),
+                        }
                         if audio is not None:
                             sound = _Audio(container, audio)
                     if frame.shape[0] % 2 or frame.shape[1] % 2:
