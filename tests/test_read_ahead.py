@@ -251,3 +251,21 @@ def test_frame_threads_is_one_or_two_and_knows_the_layer_in_a_fresh_process():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split()[-1] == "True", out.stdout + out.stderr
     assert frame_threads() in (1, 2) and frame_threads(1) == 1
+
+
+def test_the_warm_up_sets_numba_up_in_a_thread_of_its_own():
+    # A fresh process: numba knows no threading layer until a parallel loop has run; the
+    # warm-up runs one in its thread while the caller goes on, and then the layer is known.
+    import subprocess
+    import sys
+
+    code = (
+        "import numba, threading\n"
+        "from facedetail.synthesis import start_warm_up\n"
+        "thread = start_warm_up()\n"
+        "print(thread is not threading.current_thread(), thread.name)\n"
+        "thread.join()\n"
+        "print(numba.threading_layer() in ('omp', 'tbb', 'workqueue'))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "numba", "warm-up", "True"], out.stdout + out.stderr

@@ -437,6 +437,10 @@ _RUN = {
 }
 
 
+# The commands that read a model and then synthesize from it.
+_READS_A_MODEL = frozenset({"synthesize", "animate", "evaluate", "studio"})
+
+
 def _notice(message, category, filename, lineno, file=None, line=None) -> None:
     _say(f"warning: {message}")
 
@@ -449,6 +453,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .io import terminate_on_signals
 
         args = parser().parse_args(argv)
+        if args.command in _READS_A_MODEL:  # numba's set-up while the model is read
+            from .synthesis import start_warm_up
+
+            start_warm_up()
         with warnings.catch_warnings(), terminate_on_signals():
             warnings.showwarning = _notice  # restored by catch_warnings on the way out
             if not os.environ.get("FACEDETAIL_DEBUG"):

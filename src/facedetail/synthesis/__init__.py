@@ -54,6 +54,7 @@ True
 from __future__ import annotations
 
 from ..errors import ClampWarning
+from ._kernels import start_warm_up
 from .modes import MODES, Mode
 from .synthesizer import (
     Colour,
@@ -78,4 +79,5 @@ __all__ = [
     "Warp",
     "check_span",
     "simplex_least_squares",
+    "start_warm_up",
 ]

@@ -16,6 +16,7 @@ parallel.
 
 from __future__ import annotations
 
+import threading
 import types
 
 import numba
@@ -414,3 +415,26 @@ def _first_parallel_loop(out):  # pragma: no cover - compiled
     """
     for i in numba.prange(out.shape[0]):
         out[i] = i
+
+
+def start_warm_up() -> threading.Thread:
+    """Set numba up in a thread of its own, now, and return the thread.
+
+    A process's first compiled call spends 0.3-0.5 s in numba's Python (its
+    type registries and threading layer), holding the GIL.  Started before a
+    model is read, whose decompression releases the GIL, that time passes
+    alongside the read instead of after it.  Measured on man-mouth's model,
+    parser to constructed synthesizer, ten runs alternated: medians 2.14 s
+    without and 1.88 s with.  The thread runs one tiny parallel loop
+    (:func:`_first_parallel_loop`); numba's compiler lock keeps a kernel
+    loaded meanwhile by another thread safe.
+
+    Example
+    -------
+    >>> start_warm_up().join()
+    """
+    thread = threading.Thread(
+        target=_first_parallel_loop, args=(np.zeros(2),), name="numba warm-up"
+    )
+    thread.start()
+    return thread
