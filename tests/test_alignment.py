@@ -27,6 +27,21 @@ def test_similarity_is_recovered():
     np.testing.assert_allclose(fit_similarity(src, dst), matrix, atol=1e-10)
 
 
+def test_similarities_of_a_track_are_one_call_equal_to_frame_by_frame():
+    rng = np.random.default_rng(4)
+    src, dst = rng.random((6, 9, 2)) * 100, rng.random((9, 2)) * 100
+    frames = np.stack([fit_similarity(p, dst) for p in src])
+    np.testing.assert_allclose(fit_similarity(src, dst), frames, rtol=0, atol=1e-12)
+    both = fit_similarity(src, src[::-1])  # each frame to its own destination
+    np.testing.assert_allclose(both[2], fit_similarity(src[2], src[3]), rtol=0, atol=1e-12)
+    moved = apply_affine(frames, src)  # one matrix per frame, applied per frame
+    for t in range(6):
+        np.testing.assert_array_equal(moved[t], apply_affine(frames[t], src[t]))
+    # All points in one place: no scale to fit, the identity turn and a shift.
+    same = fit_similarity(np.ones((2, 3, 2)), np.zeros((3, 2)))
+    np.testing.assert_array_equal(same, [[[1, 0, -1], [0, 1, -1]]] * 2)
+
+
 def test_colour_round_trip():
     rgb = np.random.default_rng(1).random((8, 9, 3)).astype(np.float32)
     np.testing.assert_allclose(ycc_to_rgb(rgb_to_ycc(rgb)), rgb, atol=1e-6)

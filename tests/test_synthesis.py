@@ -465,6 +465,18 @@ def test_bad_target_points_and_the_clamp_warning(synth, syn):
     bad[12, 1] = np.nan
     with pytest.raises(InputError, match="target control point 12 is not a number"):
         synth.synthesize(bad)
+    track = syn.points[3:7].copy()  # a drive's points in one call, as the plan makes them
+    np.testing.assert_allclose(
+        synth.canvas_points(track),
+        [synth.canvas_points(p) for p in track],
+        rtol=0,
+        atol=1e-9,
+    )
+    track[2, 30, 0] = np.inf
+    with pytest.raises(InputError, match="target control point 30 of frame 2 is not a number"):
+        synth.canvas_points(track)
+    with pytest.raises(InputError, match="target has 41 control points, the model 68"):
+        synth.canvas_points(track[:, :41])
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         synth.synthesize(points, "enhance")  # a frame of the clip: no warning

@@ -330,9 +330,10 @@ class ActorModel:
 
         Fitted on the stable points; their positions do not depend on the
         derived (forehead) points, so tracked and extended points give the same.
+        Points ``(..., n, 2)`` give similarities ``(..., 2, 3)``, one per frame.
         """
         stable = list(self.scheme.stable)
-        return fit_similarity(np.asarray(points)[stable], self.points[0][stable])
+        return fit_similarity(np.asarray(points)[..., stable, :], self.points[0][stable])
 
     def pyramid(self) -> SteerablePyramid:
         """The pyramid operator for this model's canvas."""

@@ -348,7 +348,7 @@ def plan(
     whole_face = synth.whole_face(mode)
     if len(points) == 0:
         raise InputError("no frames to animate")
-    targets = np.stack([synth.canvas_points(p) for p in points])
+    targets = synth.canvas_points(points)
     weights, miss = _temporal_weights(synth, targets, settings.lam, whole_face, progress)
     span = _span(synth, targets, miss, settings.lam, whole_face)
     if span.clamped.any():
@@ -571,8 +571,9 @@ def retarget(
     >>> out = retarget(driver_points, 0, model.points[0], model.scheme)  # doctest: +SKIP
     """
     stable = list(scheme.stable)
+    driver = np.asarray(driver, dtype=np.float64)
     base = driver[driver_neutral]
-    posed = np.stack([apply_affine(fit_similarity(d[stable], base[stable]), d) for d in driver])
+    posed = apply_affine(fit_similarity(driver[:, stable], base[stable]), driver)
     motion = posed - base
     to_actor = fit_similarity(base[stable], actor_neutral[stable])[:, :2]
     return actor_neutral + motion @ to_actor.T

@@ -29,8 +29,9 @@ def normalized_shapes(points: np.ndarray, stable: Sequence[int], neutral: int) -
     ndarray, shape (N, P, 2)
     """
     stable = list(stable)
+    points = np.asarray(points, dtype=np.float64)
     ref = points[neutral]
-    normed = np.stack([apply_affine(fit_similarity(p[stable], ref[stable]), p) for p in points])
+    normed = apply_affine(fit_similarity(points[:, stable], ref[stable]), points)
     centre = ref.mean(axis=0)
     scale = np.sqrt(((ref - centre) ** 2).sum(axis=1).mean())
     return (normed - centre) / scale
