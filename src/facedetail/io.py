@@ -83,6 +83,7 @@ from typing import Generic, Literal, TypeVar
 
 import numpy as np
 
+from . import _threads
 from .errors import InputError
 
 __all__ = [
@@ -826,7 +827,7 @@ def frame_threads(wanted: int | None = None) -> int:
         layer = numba.threading_layer()
     if layer not in ("omp", "tbb"):
         return 1
-    return wanted or max(1, min(2, os.cpu_count() or 1))
+    return wanted or _threads.pair()
 
 
 def share_cores(threads: int) -> None:

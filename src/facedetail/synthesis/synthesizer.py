@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import threading
 import time
 import warnings
@@ -29,6 +28,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
+from .. import _threads
 from .._beier_neely import field_map
 from .._piecewise_affine import mesh, piecewise_affine_map
 from ..actor import ActorModel
@@ -356,7 +356,7 @@ class _ModelArrays:
         canvas = model.canvas_shape
         n = model.n_prototypes
         # The prototypes' transforms release the GIL: two at a time on two cores.
-        with ThreadPoolExecutor(min(2, os.cpu_count() or 1)) as pool:
+        with ThreadPoolExecutor(_threads.pair()) as pool:
             bands = list(pool.map(lambda i: self.pyramid.decompose(model.images[i, ..., 0]),
                                   range(n)))  # fmt: skip
         stacks = [
@@ -1048,6 +1048,12 @@ class Synthesizer:
         uniform = (first == first[:1, :, :1, :1]).all(axis=(0, 2, 3))
         static = enhance & uniform & (selection.fade.max(axis=(0, 2, 3)) == 0)
         skip = static if precollapse and enhance.all() else np.zeros_like(static)
+        colour = None
+        if skip.all() and self._settings.colour == "blend" and _threads.owns_cores():
+            # No gather this frame (its regions' images are cached sums): the colour blend,
+            # serial, runs on the side thread meanwhile (enhance on man-mouth, warm caches:
+            # 7.3 -> 6.1 ms; beside the parallel gather it would only take turns).
+            colour = _threads.side().submit(self._blended_colour, w)
         bands: list[np.ndarray | None] = [None] * pyr.n_bands
         lowest = pyr.band_shapes[-1]
         bands[-1] = self._blend(self._arrays.stacks[-1], self._masks.grids[lowest], w)
@@ -1077,9 +1083,8 @@ class Synthesizer:
         out = np.empty((h, w_, 3), np.float32)
         out[..., 0] = y
         if self._settings.colour == "blend":
-            halves = self._chroma(w)
-            for k in range(2):  # one plane at a time: 0.3 ms (from (h, w, 2): 0.85 ms)
-                out[..., k + 1] = cv2.resize(halves[k], (w_, h), interpolation=cv2.INTER_LINEAR)
+            planes = self._blended_colour(w) if colour is None else colour.result()
+            out[..., 1], out[..., 2] = planes
         else:
             chroma = self._chosen_colour(selection)
             out[..., 1] = chroma[0]
@@ -1133,6 +1138,13 @@ class Synthesizer:
             g = cv2.resize(gain[f], (band.shape[1], band.shape[0]), interpolation=cv2.INTER_LINEAR)
             out.append((band * g).astype(band.dtype))
         return [*out, bands[-1]]
+
+    def _blended_colour(self, weights: np.ndarray) -> list[np.ndarray]:
+        """``colour="blend"``: Cr and Cb (:meth:`_chroma`) up-sampled to the canvas."""
+        h, w = self._model.canvas_shape
+        halves = self._chroma(weights)
+        # One plane at a time: 0.3 ms (from (h, w, 2): 0.85 ms).
+        return [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
 
     def _chroma(self, weights: np.ndarray) -> np.ndarray:
         """Cr, Cb (2, h, w): every region's blend at half resolution.
@@ -1214,8 +1226,13 @@ class Synthesizer:
         ndarray, shape (frame H, frame W, 3), uint8
             The neutral frame with the synthesized face, RGB.
         """
+        return self._render(canvas, lambda: self.warp_map(target), _Clock(times))
+
+    def _render(
+        self, canvas: np.ndarray, warp: Callable[[], np.ndarray], clock: _Clock
+    ) -> np.ndarray:
+        """:meth:`render`, the warp map from ``warp()`` (made in line, or on the side thread)."""
         m, arrays = self._model, self._arrays
-        clock = _Clock(times)
         rgb = np.empty(canvas.shape, np.float32)
         _kernels._compose_kernel(
             np.ascontiguousarray(canvas, dtype=np.float32),
@@ -1225,7 +1242,7 @@ class Synthesizer:
             rgb,
         )
         clock.tick("compose")
-        src = self.warp_map(target)
+        src = warp()
         clock.tick("warp map")
         # The (H, W, 2) map as one argument: its x and y planes as two would be strided
         # views, which OpenCV copies first (1.07 ms against 0.56 on man-mouth, same pixels).
@@ -1271,6 +1288,12 @@ class Synthesizer:
         whole_face = self.whole_face(mode)  # an unknown mode fails here, before any work
         clock = _Clock(times)
         target = self.canvas_points(points)
+        warp = lambda: self.warp_map(target)  # noqa: E731
+        if self._settings.warp == "piecewise_affine" and _threads.owns_cores():
+            # Its map needs the points alone and is one serial compiled loop (Beier–Neely's
+            # is parallel): the side thread makes it meanwhile, 0.4-0.5 ms a frame less on
+            # man-mouth.  Frame threads, which keep every core busy already, make it in line.
+            warp = _threads.side().submit(self.warp_map, target).result
         weights, residual = self.weights(target, whole_face=whole_face)
         clock.tick("weights")
         span = check_span(residual, target)
@@ -1280,4 +1303,4 @@ class Synthesizer:
         sel.residual = residual
         clock.tick("selection")
         canvas = self.canvas(sel, times=times)
-        return self.render(canvas, target, times), sel
+        return self._render(canvas, warp, _Clock(times)), sel

@@ -38,13 +38,14 @@ array([0.75, 0.25])
 from __future__ import annotations
 
 import functools
-import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+
+from .. import _threads
 
 __all__ = [
     "RIDGE",
@@ -371,7 +372,7 @@ def _per_set(
         solved = [one(s) for s in loop]
     else:  # a clip: the compiled QP releases the GIL, so two sets at a time (24 on man-mouth:
         # 0.47 -> 0.29 s for 1008 frames); each set on its own, so the same weights
-        with ThreadPoolExecutor(min(2, os.cpu_count() or 1)) as pool:
+        with ThreadPoolExecutor(_threads.pair()) as pool:
             solved = [w for _, w in zip(loop, pool.map(one, range(len(sets))), strict=True)]
     weights = [w for w, _ in solved]
     misses = [miss for _, miss in solved]
