@@ -124,6 +124,10 @@ def _edit_ms(synth, points, idx):
     med = {k: round(float(np.median(v)), 2) for k, v in runs.items()}
     return {
         "edit_to_jpeg_ms": med["new"],
+        # A drag feels its slowest frames: the first time a face comes near a prototype
+        # cost 130 ms here until the enhance sums were made by one collapse.
+        "edit_to_jpeg_p90_ms": round(float(np.percentile(runs["new"], 90)), 2),
+        "edit_to_jpeg_max_ms": round(float(np.max(runs["new"])), 2),
         "edit_revisit_ms": med["revisit"],
         "edit_full_frame_jpeg_ms": med["full"],
         "face_box": [x0, y0, bw, bh],

@@ -302,6 +302,27 @@ def test_the_side_thread_makes_the_frames_made_in_line(synth, syn, mode, monkeyp
     assert {"weights", "warp map", "remap", "paste"} <= set(times)
 
 
+def test_a_face_near_one_prototype_costs_one_collapse_not_one_a_region(syn, monkeypatch):
+    # Every region enhanced from prototype p: the cached sum is p's high bands collapsed
+    # (the masks sum to one), equal to the regions' images summed to float rounding.
+    synth = Synthesizer(syn.model)  # its own caches
+    made = []
+    real = Synthesizer._enhanced
+    monkeypatch.setattr(
+        Synthesizer, "_enhanced", lambda self, r, p: made.append((r, p)) or real(self, r, p)
+    )
+    regions = np.arange(synth.n_regions)
+    for p in (0, 2):
+        got = synth._enhanced_sum(regions, np.full(synth.n_regions, p))
+        assert made == []  # no region's own image was made
+        want = sum(real(synth, int(r), p) for r in regions)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+    mixed = np.zeros(synth.n_regions, np.int64)
+    mixed[1] = 2
+    synth._enhanced_sum(regions, mixed)  # two prototypes: the regions' images, as before
+    assert len(made) == synth.n_regions
+
+
 def test_the_thread_counts():
     from facedetail import _threads
 

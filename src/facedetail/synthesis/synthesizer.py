@@ -901,17 +901,32 @@ class Synthesizer:
 
         return self._cache.get((region, proto), make)
 
+    def _prototype_detail(self, proto: int) -> np.ndarray:
+        """One prototype's high bands collapsed: ``Σ_r`` :meth:`_enhanced` ``(r, proto)``
+        over every region (the masks sum to one at every resolution), to float rounding."""
+        h0: list[np.ndarray | None] = [None] * 4
+        sums: list[np.ndarray | None] = [None] * self._arrays.pyramid.levels
+        for planes, plane_band in self._arrays.steered_by_shape.values():
+            _place(planes[:, proto], plane_band, h0, sums)
+        return self._arrays.pyramid.collapse_steered(h0, sums, None)
+
     def _enhanced_sum(self, regions: np.ndarray, protos: np.ndarray) -> np.ndarray:
         """``Σ_r`` :meth:`_enhanced` ``(r, p_r)``, summed in region order, itself cached.
 
         Consecutive frames of an animation mostly keep every region's prototype,
         and then the sum of 24 full-canvas images (1.1 ms on man-mouth) is one
-        look-up; the order of the sum is fixed, so a cached sum equals a new one
-        bit for bit, whichever thread made it.
+        look-up.  When every region takes one prototype (a face near that
+        prototype) the sum is :meth:`_prototype_detail`: the region masks sum
+        to one, so it is one collapse, where making the 24 images a new
+        prototype lacks took 130 ms on man-mouth, one studio edit in seven.
+        How a sum is made depends on its key alone, so a cached sum equals a
+        new one bit for bit, whichever thread made it.
         """
         key = (tuple(regions.tolist()), tuple(protos.tolist()))
 
         def make() -> np.ndarray:
+            if len(regions) == self.n_regions and (protos == protos[0]).all():
+                return self._prototype_detail(int(protos[0]))
             total = self._enhanced(int(regions[0]), int(protos[0])).copy()
             for r, p in zip(regions[1:], protos[1:], strict=True):
                 total += self._enhanced(int(r), int(p))
