@@ -5,6 +5,7 @@ real-clip tests (``small_model``) stay on top of them.
 """
 
 import dataclasses
+import os
 import pickle
 import threading
 import warnings
@@ -282,26 +283,6 @@ def test_the_serial_blend_kernel_is_the_parallel_one():
 
 
 # ------------------------------------------------------------------ the warp
-@pytest.mark.parametrize("mode", ["enhance", "auto", "blend"])
-def test_the_side_thread_makes_the_frames_made_in_line(synth, syn, mode, monkeypatch):
-    # The warp map (and, on frames with no gather, the colour) on the side thread, or in
-    # line as frame threads make them: the same frames bit for bit.  enhance twice: its
-    # second frame's regions are cached sums, the path where the colour goes aside.
-    from facedetail import _threads
-
-    side, inline = [], []
-    for owns, out in ((True, side), (False, inline)):
-        monkeypatch.setattr(_threads, "owns_cores", lambda owns=owns: owns)
-        for t in (4, 9, 9):
-            out.append(synth.synthesize(syn.points[t], mode)[0])
-    for a, b in zip(side, inline, strict=True):
-        np.testing.assert_array_equal(a, b)
-    times: dict[str, float] = {}
-    monkeypatch.setattr(_threads, "owns_cores", lambda: True)
-    synth.synthesize(syn.points[9], mode, times=times)
-    assert {"weights", "warp map", "remap", "paste"} <= set(times)
-
-
 def test_a_face_near_one_prototype_costs_one_collapse_not_one_a_region(syn, monkeypatch):
     # Every region enhanced from prototype p: the cached sum is p's high bands collapsed
     # (the masks sum to one), equal to the regions' images summed to float rounding.
@@ -326,12 +307,7 @@ def test_a_face_near_one_prototype_costs_one_collapse_not_one_a_region(syn, monk
 def test_the_thread_counts():
     from facedetail import _threads
 
-    assert _threads.pair() in (1, 2)
-    assert _threads.side() is _threads.side()  # one side thread in the process
-    assert _threads.side().submit(threading.current_thread).result() is not (
-        threading.current_thread()
-    )
-    assert isinstance(_threads.owns_cores(), bool)
+    assert _threads.pair() == min(2, os.cpu_count() or 1)
 
 
 def test_the_default_warp_reaches_every_target_point(synth, syn):

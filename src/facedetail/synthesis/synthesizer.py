@@ -1063,12 +1063,6 @@ class Synthesizer:
         uniform = (first == first[:1, :, :1, :1]).all(axis=(0, 2, 3))
         static = enhance & uniform & (selection.fade.max(axis=(0, 2, 3)) == 0)
         skip = static if precollapse and enhance.all() else np.zeros_like(static)
-        colour = None
-        if skip.all() and self._settings.colour == "blend" and _threads.owns_cores():
-            # No gather this frame (its regions' images are cached sums): the colour blend,
-            # serial, runs on the side thread meanwhile (enhance on man-mouth, warm caches:
-            # 7.3 -> 6.1 ms; beside the parallel gather it would only take turns).
-            colour = _threads.side().submit(self._blended_colour, w)
         bands: list[np.ndarray | None] = [None] * pyr.n_bands
         lowest = pyr.band_shapes[-1]
         bands[-1] = self._blend(self._arrays.stacks[-1], self._masks.grids[lowest], w)
@@ -1098,8 +1092,9 @@ class Synthesizer:
         out = np.empty((h, w_, 3), np.float32)
         out[..., 0] = y
         if self._settings.colour == "blend":
-            planes = self._blended_colour(w) if colour is None else colour.result()
-            out[..., 1], out[..., 2] = planes
+            halves = self._chroma(w)
+            for k in range(2):  # one plane at a time: 0.3 ms (from (h, w, 2): 0.85 ms)
+                out[..., k + 1] = cv2.resize(halves[k], (w_, h), interpolation=cv2.INTER_LINEAR)
         else:
             chroma = self._chosen_colour(selection)
             out[..., 1] = chroma[0]
@@ -1153,13 +1148,6 @@ class Synthesizer:
             g = cv2.resize(gain[f], (band.shape[1], band.shape[0]), interpolation=cv2.INTER_LINEAR)
             out.append((band * g).astype(band.dtype))
         return [*out, bands[-1]]
-
-    def _blended_colour(self, weights: np.ndarray) -> list[np.ndarray]:
-        """``colour="blend"``: Cr and Cb (:meth:`_chroma`) up-sampled to the canvas."""
-        h, w = self._model.canvas_shape
-        halves = self._chroma(weights)
-        # One plane at a time: 0.3 ms (from (h, w, 2): 0.85 ms).
-        return [cv2.resize(half, (w, h), interpolation=cv2.INTER_LINEAR) for half in halves]
 
     def _chroma(self, weights: np.ndarray) -> np.ndarray:
         """Cr, Cb (2, h, w): every region's blend at half resolution.
@@ -1241,13 +1229,8 @@ class Synthesizer:
         ndarray, shape (frame H, frame W, 3), uint8
             The neutral frame with the synthesized face, RGB.
         """
-        return self._render(canvas, lambda: self.warp_map(target), _Clock(times))
-
-    def _render(
-        self, canvas: np.ndarray, warp: Callable[[], np.ndarray], clock: _Clock
-    ) -> np.ndarray:
-        """:meth:`render`, the warp map from ``warp()`` (made in line, or on the side thread)."""
         m, arrays = self._model, self._arrays
+        clock = _Clock(times)
         rgb = np.empty(canvas.shape, np.float32)
         _kernels._compose_kernel(
             np.ascontiguousarray(canvas, dtype=np.float32),
@@ -1257,7 +1240,7 @@ class Synthesizer:
             rgb,
         )
         clock.tick("compose")
-        src = warp()
+        src = self.warp_map(target)
         clock.tick("warp map")
         # The (H, W, 2) map as one argument: its x and y planes as two would be strided
         # views, which OpenCV copies first (1.07 ms against 0.56 on man-mouth, same pixels).
@@ -1303,12 +1286,6 @@ class Synthesizer:
         whole_face = self.whole_face(mode)  # an unknown mode fails here, before any work
         clock = _Clock(times)
         target = self.canvas_points(points)
-        warp = lambda: self.warp_map(target)  # noqa: E731
-        if self._settings.warp == "piecewise_affine" and _threads.owns_cores():
-            # Its map needs the points alone and is one serial compiled loop (Beier–Neely's
-            # is parallel): the side thread makes it meanwhile, 0.4-0.5 ms a frame less on
-            # man-mouth.  Frame threads, which keep every core busy already, make it in line.
-            warp = _threads.side().submit(self.warp_map, target).result
         weights, residual = self.weights(target, whole_face=whole_face)
         clock.tick("weights")
         span = check_span(residual, target)
@@ -1318,4 +1295,4 @@ class Synthesizer:
         sel.residual = residual
         clock.tick("selection")
         canvas = self.canvas(sel, times=times)
-        return self._render(canvas, warp, _Clock(times)), sel
+        return self.render(canvas, target, times), sel
