@@ -332,3 +332,19 @@ def test_frames_outside_the_span_give_one_clamp_warning(synth, syn):
         target = synth.canvas_points(points[t])
         found = synth.check_span(synth.weights(target)[1], target)
         np.testing.assert_array_equal(p.clamped[t], found.clamped)
+
+
+def test_the_clamp_warning_counts_the_frames_rendered(synth, syn):
+    points = syn.points[:20].copy()
+    points[5:9, 48:68] += np.array([0.0, 40.0])  # frames 5-8 out of the span
+    settings = AnimationSettings(lam=1.0)
+    for rendered, said in ((range(0, 7), "2 of 7 frames: "), (range(8, 20), "1 of 12 frames: ")):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            p = plan(synth, points, "enhance", settings, rendered=rendered)
+        clamps = [str(c.message) for c in caught if issubclass(c.category, ClampWarning)]
+        assert len(clamps) == 1 and clamps[0].startswith(said), clamps
+        assert p.n_frames == 20 and p.clamped[5:9].any(axis=1).all()  # the plan is whole
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ClampWarning)  # none of the rendered frames is clamped
+        plan(synth, points, "enhance", settings, rendered=range(10, 20))

@@ -317,11 +317,12 @@ def plan(
     mode: Mode = "auto",
     settings: AnimationSettings | None = None,
     progress: Progress | None = None,
+    rendered: range | None = None,
 ) -> Plan:
     """The sequential part of an animation: weights over time, held choices, fades.
 
     Warns one :class:`~facedetail.errors.ClampWarning` saying how many frames
-    and which regions lie outside what the prototypes span.
+    and which regions lie outside what the prototypes span (of ``rendered``).
 
     Parameters
     ----------
@@ -334,6 +335,10 @@ def plan(
         By default ``AnimationSettings()``.
     progress : callable, optional
         Wraps the weight solve.
+    rendered : range, optional
+        The frames that will be rendered (default: all), which the warning
+        counts.  The plan covers every frame all the same, so that a part
+        renders as it does in the whole.
 
     Returns
     -------
@@ -351,8 +356,9 @@ def plan(
     targets = synth.canvas_points(points)
     weights, miss = _temporal_weights(synth, targets, settings.lam, whole_face, progress)
     span = _span(synth, targets, miss, settings.lam, whole_face)
-    if span.clamped.any():
-        warnings.warn(span.message(), ClampWarning, stacklevel=2)
+    told = span if rendered is None else span.part(rendered)
+    if told.clamped.any():
+        warnings.warn(told.message(), ClampWarning, stacklevel=2)
     used = np.stack([synth.mode_weights(w, mode) for w in weights])
     index = np.min_scalar_type(synth.model.n_prototypes - 1)
     support = _support(synth)

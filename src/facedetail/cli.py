@@ -280,7 +280,7 @@ def cmd_animate(args) -> int:
     _missing(drive.names, drive.found, args.drive, "interpolated")
     synth = Synthesizer(model, settings)
     t0 = time.perf_counter()
-    made = plan(synth, drive.points, args.mode, anim, progress=_progress(args.quiet))
+    made = plan(synth, drive.points, args.mode, anim, _progress(args.quiet), drive.span)
     frames = render_drive(synth, made, drive, args.side_by_side, progress=_progress(args.quiet))
     if frames_dir is None:
         count = write_video(out, frames, drive.fps, audio=drive.audio, preset=args.preset)

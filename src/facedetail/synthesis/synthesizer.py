@@ -261,6 +261,10 @@ class SpanCheck:
     scale: np.ndarray
     clamped: np.ndarray
 
+    def part(self, frames: range) -> SpanCheck:
+        """The check of a clip's ``frames`` alone (what a warning about a part counts)."""
+        return SpanCheck(self.miss[frames], self.scale[frames], self.clamped[frames])
+
     @property
     def regions(self) -> list[int]:
         """The regions clamped (in any frame)."""
