@@ -155,7 +155,8 @@ def test_the_stats_kernel_is_eq_10_11(group):
 
     rng = np.random.default_rng(7)
     n_tiles, n, n_bands, n_regions = 6, 5, 8, 3
-    sigma = rng.random((n_tiles, n, n_bands))
+    # float32, as the model stores σ and the synthesizer passes it (the sums in float64)
+    sigma = rng.random((n_tiles, n, n_bands)).astype(np.float32)
     w = rng.dirichlet(np.ones(n), size=n_regions)
     w[1, [0, 2]] = 0.0  # weights of 0 are skipped, not miscounted
     w[1] /= w[1].sum()
@@ -167,7 +168,7 @@ def test_the_stats_kernel_is_eq_10_11(group):
     out = np.full((int(groups.max()) + 1, n_regions, n_tiles), -1, np.int32)
     _kernels._stats_kernel(w, sigma, regions, tiles, groups, out)
     for r, t in zip(regions, tiles, strict=True):
-        target = w[r] @ sigma[t]  # (bands,)
+        target = w[r] @ sigma[t].astype(np.float64)  # (bands,)
         dist = np.abs(target[None] - sigma[t])  # (n, bands)
         for q in range(out.shape[0]):
             assert out[q, r, t] == np.argmin(dist[:, groups == q].sum(axis=1))

@@ -419,8 +419,11 @@ class _ModelArrays:
         }
         self.stacks = stacks
         self.n_high = self.pyramid.n_bands - 1
-        self.sigma = np.ascontiguousarray(  # (tiles, prototypes, bands): one tile contiguous
-            model.sigma.reshape(n, self.n_high, -1).transpose(2, 0, 1), dtype=np.float64
+        # (tiles, prototypes, bands): one tile contiguous.  float32 as the model stores it
+        # (the stats kernel sums in float64): half the bytes that eq 10-11 reads every
+        # frame, 2.2 -> 1.7 ms for all of man-mouth's entries, the same choices.
+        self.sigma = np.ascontiguousarray(
+            model.sigma.reshape(n, self.n_high, -1).transpose(2, 0, 1), dtype=np.float32
         )
         self.luma = np.ascontiguousarray(model.images[..., 0], dtype=np.float32)
         self._lock = threading.Lock()
