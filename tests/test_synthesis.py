@@ -185,10 +185,11 @@ def test_the_compose_and_paste_kernels_are_their_definitions():
     alpha[1] = 1.0
     neutral = rng.random((7, 6, 3)).astype(np.float32)
     out = np.empty_like(ycc)
-    _kernels._compose_kernel(ycc, _YCC_TO_RGB, alpha, neutral, out)
     rgb = np.clip((ycc - [0.0, 0.5, 0.5]) @ _YCC_TO_RGB.T, 0, 1)
     want = alpha[..., None] * rgb + (1 - alpha[..., None]) * neutral
-    np.testing.assert_allclose(out, want, atol=1e-6)
+    for matrix in (_YCC_TO_RGB, _YCC_TO_RGB.astype(np.float32)):  # the synthesizer's: float32
+        _kernels._compose_kernel(ycc, matrix, alpha, neutral, out)
+        np.testing.assert_allclose(out, want, atol=1e-6)
     frame = rng.integers(0, 256, (7, 6, 3)).astype(np.uint8)
     pasted = frame.copy()
     _kernels._paste_kernel(out, alpha, pasted)

@@ -313,21 +313,24 @@ def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - com
 
     The matrix is read into locals once: read in the loop, every store to
     ``out`` (which might alias it, as far as the compiler knows) reloads it.
+    With a float32 matrix every step is float32 (the constants too): 0.72 ->
+    0.59 ms for man-mouth's canvas, within 1.2e-7 of the float64 steps.
     """
     h, w, _ = ycc.shape
     m00, m01, m02 = matrix[0, 0], matrix[0, 1], matrix[0, 2]
     m10, m11, m12 = matrix[1, 0], matrix[1, 1], matrix[1, 2]
     m20, m21, m22 = matrix[2, 0], matrix[2, 1], matrix[2, 2]
+    zero, half, one = np.float32(0.0), np.float32(0.5), np.float32(1.0)
     for y in range(h):
         for x in range(w):
             a = alpha[y, x]
-            b = 1.0 - a
+            b = one - a
             l0 = ycc[y, x, 0]
-            l1 = ycc[y, x, 1] - 0.5
-            l2 = ycc[y, x, 2] - 0.5
-            r = min(max(m00 * l0 + m01 * l1 + m02 * l2, 0.0), 1.0)
-            g = min(max(m10 * l0 + m11 * l1 + m12 * l2, 0.0), 1.0)
-            u = min(max(m20 * l0 + m21 * l1 + m22 * l2, 0.0), 1.0)
+            l1 = ycc[y, x, 1] - half
+            l2 = ycc[y, x, 2] - half
+            r = min(max(m00 * l0 + m01 * l1 + m02 * l2, zero), one)
+            g = min(max(m10 * l0 + m11 * l1 + m12 * l2, zero), one)
+            u = min(max(m20 * l0 + m21 * l1 + m22 * l2, zero), one)
             out[y, x, 0] = a * r + b * neutral[y, x, 0]
             out[y, x, 1] = a * g + b * neutral[y, x, 1]
             out[y, x, 2] = a * u + b * neutral[y, x, 2]
@@ -335,16 +338,21 @@ def _compose_kernel(ycc, matrix, alpha, neutral, out):  # pragma: no cover - com
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def _paste_kernel(box, alpha, frame):  # pragma: no cover - compiled
-    """frame = alpha * box + (1 - alpha) * frame, in place, uint8."""
+    """frame = alpha * box + (1 - alpha) * frame, in place, uint8.
+
+    In float32 throughout (0.58 -> 0.47 ms for man-mouth's canvas); a value
+    lands one level apart from the float64 steps' about once in 80,000.
+    """
     h, w, _ = box.shape
+    zero, half, one, full = np.float32(0.0), np.float32(0.5), np.float32(1.0), np.float32(255.0)
     for y in range(h):
         for x in range(w):
-            a = alpha[y, x]
-            s = a * 255.0
-            b = 1.0 - a
+            a = np.float32(alpha[y, x])
+            s = a * full
+            b = one - a
             for c in range(3):
-                v = s * box[y, x, c] + b * frame[y, x, c] + 0.5
-                frame[y, x, c] = np.uint8(min(max(v, 0.0), 255.0))
+                v = s * np.float32(box[y, x, c]) + b * np.float32(frame[y, x, c]) + half
+                frame[y, x, c] = np.uint8(min(max(v, zero), full))
 
 
 @numba.njit(cache=True, nogil=True)

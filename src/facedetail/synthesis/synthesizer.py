@@ -57,6 +57,7 @@ Interpolation = Literal["bicubic", "lanczos", "bilinear"]
 StatsGroup = Literal["tile", "level", "band"]
 Warp = Literal["piecewise_affine", "beier_neely"]
 Colour = Literal["blend", "select"]
+_YCC_TO_RGB32 = _YCC_TO_RGB.astype(np.float32)  # the compose kernel's steps in float32
 _CV2_INTERPOLATION = {
     "bicubic": cv2.INTER_CUBIC,
     "lanczos": cv2.INTER_LANCZOS4,
@@ -1241,7 +1242,7 @@ class Synthesizer:
         rgb = np.empty(canvas.shape, np.float32)
         _kernels._compose_kernel(
             np.ascontiguousarray(canvas, dtype=np.float32),
-            _YCC_TO_RGB,
+            _YCC_TO_RGB32,
             arrays.face_alpha,
             arrays.neutral_rgb,
             rgb,
