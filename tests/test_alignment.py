@@ -31,7 +31,16 @@ def test_similarities_of_a_track_are_one_call_equal_to_frame_by_frame():
     rng = np.random.default_rng(4)
     src, dst = rng.random((6, 9, 2)) * 100, rng.random((9, 2)) * 100
     frames = np.stack([fit_similarity(p, dst) for p in src])
-    np.testing.assert_allclose(fit_similarity(src, dst), frames, rtol=0, atol=1e-12)
+    # Bit for bit, whatever the leading axes (numpy's own sums reorder with them: a plan's
+    # weights at lambda 0 then missed synthesize's by 1e-7).
+    np.testing.assert_array_equal(fit_similarity(src, dst), frames)
+    eleven = rng.random((216, 11, 2)) * 300  # man-mouth's stable points: reordered by numpy
+    np.testing.assert_array_equal(
+        fit_similarity(eleven, eleven[0]),
+        np.stack([fit_similarity(p, eleven[0]) for p in eleven]),
+    )
+    with pytest.raises(ValueError, match="point sets differ"):
+        fit_similarity(src[0, :1], dst)  # one point against nine: no silent broadcast
     both = fit_similarity(src, src[::-1])  # each frame to its own destination
     np.testing.assert_allclose(both[2], fit_similarity(src[2], src[3]), rtol=0, atol=1e-12)
     moved = apply_affine(frames, src)  # one matrix per frame, applied per frame

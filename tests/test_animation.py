@@ -299,8 +299,8 @@ def test_plan_holds_choices_and_follows_the_weights(clip_plan, synth, syn):
     # The plan's weights are what synthesize solves for that frame at λ = 0 (to rounding:
     # the plan poses the whole drive's points in one call, synthesize one frame's, and
     # these prototypes' QP splits equal ones, which moves 1e-14 in a point by 1e-7).
-    np.testing.assert_allclose(
-        stiff.weights[10], synth.synthesize(syn.points[10], "enhance")[1].weights, atol=1e-6
+    np.testing.assert_array_equal(
+        stiff.weights[10], synth.synthesize(syn.points[10], "enhance")[1].weights
     )
     assert p.region_modes.shape == (N_FRAMES, syn.model.n_regions)
     assert set(np.unique(p.region_modes)) <= {"enhance", "stats"}

@@ -811,6 +811,9 @@ def test_write_video_threads_reach_x264(tmp_path):
         assert write_video(out, frames, 25.0, threads=threads) == 3
         assert f" threads={threads} ".encode() in out.read_bytes()
     assert write_video(tmp_path / "auto.mp4", frames, 25.0, threads=0) == 3
+    if (os.cpu_count() or 1) <= 2:  # the default: one thread where synthesis takes the cores
+        assert write_video(tmp_path / "d.mp4", frames, 25.0) == 3
+        assert b" threads=1 " in (tmp_path / "d.mp4").read_bytes()
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="threads must be a whole number >= 0"):
             write_video(tmp_path / "x.mp4", frames, 25.0, threads=bad)

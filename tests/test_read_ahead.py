@@ -269,3 +269,22 @@ def test_the_warm_up_sets_numba_up_in_a_thread_of_its_own():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "numba", "warm-up", "True"], out.stdout + out.stderr
+
+
+def test_the_warm_up_does_nothing_under_a_layer_that_aborts_on_two_launches():
+    # numba's workqueue layer aborts the process when two threads launch parallel loops at
+    # once; the warm-up must then not launch one beside the caller's (frame_threads runs one).
+    import subprocess
+    import sys
+
+    code = (
+        "from facedetail.synthesis import start_warm_up\n"
+        "from facedetail.io import frame_threads\n"
+        "t = start_warm_up()\n"
+        "n = frame_threads()\n"
+        "t.join()\n"
+        "print('alive', n)\n"
+    )
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.returncode == 0 and out.stdout.split() == ["alive", "1"], out.stdout + out.stderr

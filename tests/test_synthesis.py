@@ -5,7 +5,6 @@ real-clip tests (``small_model``) stay on top of them.
 """
 
 import dataclasses
-import os
 import pickle
 import threading
 import warnings
@@ -306,12 +305,6 @@ def test_a_face_near_one_prototype_costs_one_collapse_not_one_a_region(syn, monk
     assert len(made) == synth.n_regions
 
 
-def test_the_thread_counts():
-    from facedetail import _threads
-
-    assert _threads.pair() == min(2, os.cpu_count() or 1)
-
-
 def test_the_default_warp_reaches_every_target_point(synth, syn):
     model = syn.model
     # A prototype's own shape, on whole pixels: the map at a vertex's pixel is its affine
@@ -507,6 +500,10 @@ def test_bad_target_points_and_the_clamp_warning(synth, syn):
         synth.canvas_points(track)
     with pytest.raises(InputError, match="target has 41 control points, the model 68"):
         synth.canvas_points(track[:, :41])
+    with pytest.raises(InputError, match=r"target points have shape \(4, 68, 3\)"):
+        synth.canvas_points(np.zeros((4, 68, 3)))
+    with pytest.raises(InputError, match=r"target points have shape \(4, 68, 2\): one frame"):
+        synth.synthesize(track)  # a drive's points: canvas_points takes them, synthesize not
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         synth.synthesize(points, "enhance")  # a frame of the clip: no warning

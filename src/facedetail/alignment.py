@@ -82,7 +82,7 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, shape (..., 2, 3)
-        Affine matrices ``M`` with ``dst ≈ src @ M[:, :2].T + M[:, 2]``.
+        Affine matrices ``M`` with ``dst ≈ src @ M[..., :2].T + M[..., 2]`` (per frame).
 
     Example
     -------
@@ -93,14 +93,17 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
+    if src.shape[-2:] != dst.shape[-2:] or src.shape[-1] != 2:
+        raise ValueError(f"point sets differ: {src.shape} and {dst.shape}")
     zs = src[..., 0] + 1j * src[..., 1]
     zd = dst[..., 0] + 1j * dst[..., 1]
-    ms, md = zs.mean(axis=-1, keepdims=True), zd.mean(axis=-1, keepdims=True)
-    cs, cd = zs - ms, zd - md
-    denom = (cs.real**2 + cs.imag**2).sum(axis=-1)
-    cross = (cs.conj() * cd).sum(axis=-1)
+    n = zs.shape[-1]
+    ms, md = _sum_last(zs) / n, _sum_last(zd) / n
+    cs, cd = zs - ms[..., None], zd - md[..., None]
+    denom = _sum_last(cs.real**2 + cs.imag**2)
+    cross = _sum_last(cs.conj() * cd)
     a = np.where(denom > 0, cross / np.where(denom > 0, denom, 1.0), 1.0 + 0j)
-    b = md[..., 0] - a * ms[..., 0]
+    b = md - a * ms
     return np.stack(
         [
             np.stack([a.real, -a.imag, b.real], axis=-1),
@@ -110,11 +113,21 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     )
 
 
+def _sum_last(x: np.ndarray) -> np.ndarray:
+    """Sum over the last axis, left to right: numpy's reductions reorder their additions
+    with the leading axes' sizes, so one frame and a whole track would differ in the bits."""
+    total = x[..., 0].copy()
+    for k in range(1, x.shape[-1]):
+        total += x[..., k]
+    return total
+
+
 def apply_affine(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply 2x3 affine matrices ``(..., 2, 3)`` to points ``(..., N, 2)`` (axes broadcast)."""
     points = np.asarray(points, dtype=np.float64)
     matrix = np.asarray(matrix, dtype=np.float64)
-    return points @ np.swapaxes(matrix[..., :2], -1, -2) + matrix[..., None, :, 2]
+    shift = matrix[:, 2] if matrix.ndim == 2 else matrix[..., None, :, 2]  # one matrix: (..., 2)
+    return points @ np.swapaxes(matrix[..., :2], -1, -2) + shift
 
 
 def invert_affine(matrix: np.ndarray) -> np.ndarray:

@@ -2025,7 +2025,7 @@ def write_video(
     audio: AudioSource | None = None,
     ahead: int = AHEAD,
     preset: Preset = "veryfast",
-    threads: int = 1,
+    threads: int | None = None,
 ) -> int:
     """Encode RGB uint8 frames as H.264 (yuv420p) with PyAV, atomically, with their sound.
 
@@ -2058,11 +2058,16 @@ def write_video(
         and woman-frown (confirmed), 480², crf 16, ``veryfast`` took 5.1 and
         5.4 ms of CPU a frame against ``medium``'s 13.0 and 14.2, for 0.5 dB
         less PSNR (43.9 / 42.8 dB) and a 9 % smaller file, which leaves the
-        cores to the synthesis.
-    threads : int
-        x264's threads; 0 lets it choose (1.5 a core).  One by default: when the
-        frames are synthesized, the synthesis keeps both cores busy and x264's
-        frame threads only add work.  Encoding 1008 frames of man-mouth's
+        cores to the synthesis (x264 on its own thread count; on one thread,
+        man-mouth's 1008-frame animation and woman-frown's clip took 4.0-4.4
+        and 8.2 ms a frame with ``veryfast``, 3.1 and 5.1-5.2 with
+        ``superfast``, for 3.1 and 1.7 times the bytes).
+    threads : int, optional
+        x264's threads; 0 lets it choose (1.5 a core).  By default one on a
+        machine of up to two cores, where the synthesis keeps both busy and
+        x264's frame threads only add work, and x264's choice on a bigger one
+        (one thread of ``medium``, 13 ms a frame, would limit a faster
+        synthesis there).  Encoding 1008 frames of man-mouth's
         animation (decided) took 4.0 s of CPU on one thread against 4.3–4.8 on
         x264's choice, and woman-frown's clip (confirmed) 2.9 against 3.0–3.2,
         for files 2–4 % smaller; the 1008-frame ``facedetail animate`` took
@@ -2089,6 +2094,8 @@ def write_video(
         raise InputError(f"{path}: the video must end in {', '.join(VIDEO_OUTPUT_SUFFIXES)}")
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    if threads is None:
+        threads = 1 if (os.cpu_count() or 1) <= 2 else 0
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
         raise ValueError(f"threads must be a whole number >= 0, got {threads!r}")
     count = 0

@@ -434,15 +434,26 @@ def start_warm_up() -> threading.Thread:
     alongside the read instead of after it.  Measured on man-mouth's model,
     parser to constructed synthesizer, ten runs alternated: medians 2.14 s
     without and 1.88 s with.  The thread runs one tiny parallel loop
-    (:func:`_first_parallel_loop`); numba's compiler lock keeps a kernel
-    loaded meanwhile by another thread safe.
+    (:func:`_first_parallel_loop`), and only under a threading layer that lets
+    two threads launch parallel loops at once (OpenMP, TBB): numba's own
+    ``workqueue`` aborts the process then, so there the thread does nothing.
+    The layer is started here, in the caller (4 ms), so that it is known
+    before anyone asks (:func:`facedetail.io.frame_threads`).
 
     Example
     -------
     >>> start_warm_up().join()
     """
-    thread = threading.Thread(
-        target=_first_parallel_loop, args=(np.zeros(2),), name="numba warm-up"
-    )
+    numba.get_num_threads()  # starts numba's threading layer here (4 ms): now it is known
+    safe = numba.threading_layer() in ("omp", "tbb")  # workqueue aborts on two at once
+
+    def warm() -> None:
+        try:
+            if safe:
+                _first_parallel_loop(np.zeros(2))
+        except Exception:  # the caller's own first call meets (and reports) the same failure
+            pass
+
+    thread = threading.Thread(target=warm, name="numba warm-up")
     thread.start()
     return thread

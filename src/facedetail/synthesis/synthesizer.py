@@ -767,9 +767,10 @@ class Synthesizer:
         first bad one (and its frame)."""
         n = self._model.scheme.n_points
         points = np.asarray(points, dtype=np.float64)
-        if points.ndim not in (2, 3) or points.shape[-2:] != (n, 2):
-            count = points.shape[-2] if points.ndim in (2, 3) else "?"
-            raise InputError(f"target has {count} control points, the model {n}")
+        if points.ndim not in (2, 3) or points.shape[-1] != 2:
+            raise InputError(f"target points have shape {points.shape}, not (n, 2) or (T, n, 2)")
+        if points.shape[-2] != n:
+            raise InputError(f"target has {points.shape[-2]} control points, the model {n}")
         if not np.isfinite(points).all():
             where = np.argwhere(~np.isfinite(points).all(axis=-1))[0]
             frame = f" of frame {where[0]}" if points.ndim == 3 else ""
@@ -1293,6 +1294,8 @@ class Synthesizer:
         """
         whole_face = self.whole_face(mode)  # an unknown mode fails here, before any work
         clock = _Clock(times)
+        if np.ndim(points) != 2:  # canvas_points takes a drive's too; this is one frame's
+            raise InputError(f"target points have shape {np.shape(points)}: one frame's is (n, 2)")
         target = self.canvas_points(points)
         weights, residual = self.weights(target, whole_face=whole_face)
         clock.tick("weights")
