@@ -348,3 +348,5 @@ def test_the_clamp_warning_counts_the_frames_rendered(synth, syn):
     with warnings.catch_warnings():
         warnings.simplefilter("error", ClampWarning)  # none of the rendered frames is clamped
         plan(synth, points, "enhance", settings, rendered=range(10, 20))
+    with pytest.raises(ValueError, match=r"rendered frames range\(15, 25\) are not within"):
+        plan(synth, points, "enhance", settings, rendered=range(15, 25))

@@ -353,6 +353,8 @@ def plan(
     whole_face = synth.whole_face(mode)
     if len(points) == 0:
         raise InputError("no frames to animate")
+    if rendered is not None and not (0 <= rendered.start and rendered.stop <= len(points)):
+        raise ValueError(f"rendered frames {rendered} are not within the {len(points)} frames")
     targets = synth.canvas_points(points)
     weights, miss = _temporal_weights(synth, targets, settings.lam, whole_face, progress)
     span = _span(synth, targets, miss, settings.lam, whole_face)
