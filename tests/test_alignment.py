@@ -46,6 +46,11 @@ def test_similarities_of_a_track_are_one_call_equal_to_frame_by_frame():
     moved = apply_affine(frames, src)  # one matrix per frame, applied per frame
     for t in range(6):
         np.testing.assert_array_equal(moved[t], apply_affine(frames[t], src[t]))
+    # Points on their destination give the identity exactly (the studio's unmoved stable
+    # points must not shift the head by 1e-14 px: a tie between prototypes then flips).
+    for pts in (src[0], eleven[5], eleven[:3]):
+        eye = np.broadcast_to([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], (*pts.shape[:-2], 2, 3))
+        np.testing.assert_array_equal(fit_similarity(pts, pts), eye)
     # All points in one place: no scale to fit, the identity turn and a shift.
     same = fit_similarity(np.ones((2, 3, 2)), np.zeros((3, 2)))
     np.testing.assert_array_equal(same, [[[1, 0, -1], [0, 1, -1]]] * 2)

@@ -95,20 +95,24 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     dst = np.asarray(dst, dtype=np.float64)
     if src.shape[-2:] != dst.shape[-2:] or src.shape[-1] != 2:
         raise ValueError(f"point sets differ: {src.shape} and {dst.shape}")
-    zs = src[..., 0] + 1j * src[..., 1]
-    zd = dst[..., 0] + 1j * dst[..., 1]
-    n = zs.shape[-1]
-    ms, md = _sum_last(zs) / n, _sum_last(zd) / n
-    cs, cd = zs - ms[..., None], zd - md[..., None]
-    denom = _sum_last(cs.real**2 + cs.imag**2)
-    cross = _sum_last(cs.conj() * cd)
-    a = np.where(denom > 0, cross / np.where(denom > 0, denom, 1.0), 1.0 + 0j)
-    b = md - a * ms
+    n = src.shape[-2]
+    # In real arithmetic, each sum left to right (_sum_last): points equal to their
+    # destination give the identity exactly (p is then the same sum as denom, q is 0).
+    xs, ys, xd, yd = src[..., 0], src[..., 1], dst[..., 0], dst[..., 1]
+    mxs, mys, mxd, myd = (_sum_last(v) / n for v in (xs, ys, xd, yd))
+    cxs, cys = xs - mxs[..., None], ys - mys[..., None]
+    cxd, cyd = xd - mxd[..., None], yd - myd[..., None]
+    denom = _sum_last(cxs * cxs + cys * cys)
+    p = _sum_last(cxs * cxd + cys * cyd)  # a = (p + i q) / denom: rotation and scale
+    q = _sum_last(cxs * cyd - cys * cxd)
+    fit = denom > 0
+    safe = np.where(fit, denom, 1.0)
+    c, s = np.where(fit, p / safe, 1.0), np.where(fit, q / safe, 0.0)
+    c, s = np.broadcast_arrays(c, s)
+    bx = mxd - (c * mxs - s * mys)
+    by = myd - (s * mxs + c * mys)
     return np.stack(
-        [
-            np.stack([a.real, -a.imag, b.real], axis=-1),
-            np.stack([a.imag, a.real, b.imag], axis=-1),
-        ],
+        [np.stack([c, -s, bx], axis=-1), np.stack([s, c, by], axis=-1)],
         axis=-2,
     )
 
