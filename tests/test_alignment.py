@@ -27,6 +27,19 @@ def test_similarity_is_recovered():
     np.testing.assert_allclose(fit_similarity(src, dst), matrix, atol=1e-10)
 
 
+def test_the_similarity_kernel_is_numpys_least_squares():
+    # The oracle: [c, s, tx, ty] minimising |[x -y 1 0; y x 0 1] a - dst| by lstsq.
+    rng = np.random.default_rng(9)
+    for n in (2, 3, 11, 30):
+        src, dst = rng.random((n, 2)) * 300, rng.random((n, 2)) * 300
+        a = np.zeros((2 * n, 4))
+        a[0::2] = np.c_[src[:, 0], -src[:, 1], np.ones(n), np.zeros(n)]
+        a[1::2] = np.c_[src[:, 1], src[:, 0], np.zeros(n), np.ones(n)]
+        c, s, tx, ty = np.linalg.lstsq(a, dst.reshape(-1), rcond=None)[0]
+        want = [[c, -s, tx], [s, c, ty]]
+        np.testing.assert_allclose(fit_similarity(src, dst), want, rtol=0, atol=1e-9)
+
+
 def test_similarities_of_a_track_are_one_call_equal_to_frame_by_frame():
     rng = np.random.default_rng(4)
     src, dst = rng.random((6, 9, 2)) * 100, rng.random((9, 2)) * 100

@@ -32,6 +32,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from ._beier_neely import field_map
@@ -72,7 +73,7 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """Least-squares similarity (rotation, uniform scale, translation) taking src to dst.
 
     Leading axes broadcast: a whole track's similarities to one shape are one
-    call (1008 frames of man-mouth: 65 ms as a Python loop, under 2 ms so).
+    call (1008 frames of man-mouth: 65 ms as a Python loop, 0.2 ms so).
 
     Parameters
     ----------
@@ -95,35 +96,46 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     dst = np.asarray(dst, dtype=np.float64)
     if src.shape[-2:] != dst.shape[-2:] or src.shape[-1] != 2:
         raise ValueError(f"point sets differ: {src.shape} and {dst.shape}")
-    n = src.shape[-2]
-    # In real arithmetic, each sum left to right (_sum_last): points equal to their
-    # destination give the identity exactly (p is then the same sum as denom, q is 0).
-    xs, ys, xd, yd = src[..., 0], src[..., 1], dst[..., 0], dst[..., 1]
-    mxs, mys, mxd, myd = (_sum_last(v) / n for v in (xs, ys, xd, yd))
-    cxs, cys = xs - mxs[..., None], ys - mys[..., None]
-    cxd, cyd = xd - mxd[..., None], yd - myd[..., None]
-    denom = _sum_last(cxs * cxs + cys * cys)
-    p = _sum_last(cxs * cxd + cys * cyd)  # a = (p + i q) / denom: rotation and scale
-    q = _sum_last(cxs * cyd - cys * cxd)
-    fit = denom > 0
-    safe = np.where(fit, denom, 1.0)
-    c, s = np.where(fit, p / safe, 1.0), np.where(fit, q / safe, 0.0)
-    c, s = np.broadcast_arrays(c, s)
-    bx = mxd - (c * mxs - s * mys)
-    by = myd - (s * mxs + c * mys)
-    return np.stack(
-        [np.stack([c, -s, bx], axis=-1), np.stack([s, c, by], axis=-1)],
-        axis=-2,
-    )
+    src, dst = np.broadcast_arrays(src, dst)
+    out = np.empty((*src.shape[:-2], 2, 3))
+    rows = (-1, *src.shape[-2:])
+    _similarity_kernel(
+        np.ascontiguousarray(src.reshape(rows)), np.ascontiguousarray(dst.reshape(rows)),
+        out.reshape(-1, 2, 3),
+    )  # fmt: skip
+    return out
 
 
-def _sum_last(x: np.ndarray) -> np.ndarray:
-    """Sum over the last axis, left to right: numpy's reductions reorder their additions
-    with the leading axes' sizes, so one frame and a whole track would differ in the bits."""
-    total = x[..., 0].copy()
-    for k in range(1, x.shape[-1]):
-        total += x[..., k]
-    return total
+@numba.njit(cache=True, nogil=True)
+def _similarity_kernel(src, dst, out):  # pragma: no cover - compiled
+    """:func:`fit_similarity` of every row of ``src``, ``dst`` (T, N, 2) into ``out`` (T, 2, 3).
+
+    Each sum runs left to right, so a frame alone and in a track give the same
+    bits (numpy's reductions reorder their additions with the leading axes'
+    sizes).  In real arithmetic, ``a = (p + i q) / denom`` the rotation and
+    scale: points on their destination make ``p`` the very sum ``denom`` is
+    and ``q`` zero, so the identity comes out exactly.  The tests hold it to
+    numpy's least squares.
+    """
+    n = src.shape[1]
+    for t in range(src.shape[0]):
+        mxs = mys = mxd = myd = 0.0
+        for k in range(n):
+            mxs += src[t, k, 0]
+            mys += src[t, k, 1]
+            mxd += dst[t, k, 0]
+            myd += dst[t, k, 1]
+        mxs, mys, mxd, myd = mxs / n, mys / n, mxd / n, myd / n
+        denom = p = q = 0.0
+        for k in range(n):
+            cxs, cys = src[t, k, 0] - mxs, src[t, k, 1] - mys
+            cxd, cyd = dst[t, k, 0] - mxd, dst[t, k, 1] - myd
+            denom += cxs * cxs + cys * cys
+            p += cxs * cxd + cys * cyd
+            q += cxs * cyd - cys * cxd
+        c, s = (p / denom, q / denom) if denom > 0 else (1.0, 0.0)
+        out[t, 0, 0], out[t, 0, 1], out[t, 0, 2] = c, -s, mxd - (c * mxs - s * mys)
+        out[t, 1, 0], out[t, 1, 1], out[t, 1, 2] = s, c, myd - (s * mxs + c * mys)
 
 
 def apply_affine(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
