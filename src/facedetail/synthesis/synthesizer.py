@@ -740,7 +740,7 @@ class Synthesizer:
         ----------
         points : ndarray, shape (n_points, 2) or (T, n_points, 2)
             One frame's points, or a drive's (one call: 1008 frames of
-            man-mouth in 3 ms instead of 0.23 s frame by frame).
+            man-mouth in 3 ms instead of 0.14 s frame by frame, the same bits).
 
         Returns
         -------
