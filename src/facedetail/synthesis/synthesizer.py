@@ -898,26 +898,22 @@ class Synthesizer:
         (shared by threads, under a lock): consecutive frames of an animation
         mostly reuse their choices.
         """
+        return self._cache.get((region, proto), lambda: self._prototype_detail(proto, region))
 
-        def make() -> np.ndarray:
-            pyr, grids = self._arrays.pyramid, self._masks.grids
-            h0: list[np.ndarray | None] = [None] * 4
-            sums: list[np.ndarray | None] = [None] * pyr.levels
-            for shape, (planes, plane_band) in self._arrays.steered_by_shape.items():
-                masked = planes[:, proto] * grids[shape].dense[region]
-                _place(masked, plane_band, h0, sums)
-            return pyr.collapse_steered(h0, sums, None)
+    def _prototype_detail(self, proto: int, region: int | None = None) -> np.ndarray:
+        """One prototype's high bands collapsed, under one region's masks (or none).
 
-        return self._cache.get((region, proto), make)
-
-    def _prototype_detail(self, proto: int) -> np.ndarray:
-        """One prototype's high bands collapsed: ``Σ_r`` :meth:`_enhanced` ``(r, proto)``
-        over every region (the masks sum to one at every resolution), to float rounding."""
+        With no region it is ``Σ_r`` :meth:`_enhanced` ``(r, proto)`` over every
+        region (the masks sum to one at every resolution), to float rounding.
+        """
+        pyr, grids = self._arrays.pyramid, self._masks.grids
         h0: list[np.ndarray | None] = [None] * 4
-        sums: list[np.ndarray | None] = [None] * self._arrays.pyramid.levels
-        for planes, plane_band in self._arrays.steered_by_shape.values():
-            _place(planes[:, proto], plane_band, h0, sums)
-        return self._arrays.pyramid.collapse_steered(h0, sums, None)
+        sums: list[np.ndarray | None] = [None] * pyr.levels
+        for shape, (planes, plane_band) in self._arrays.steered_by_shape.items():
+            mine = planes[:, proto]
+            _place(mine if region is None else mine * grids[shape].dense[region],
+                   plane_band, h0, sums)  # fmt: skip
+        return pyr.collapse_steered(h0, sums, None)
 
     def _enhanced_sum(self, regions: np.ndarray, protos: np.ndarray) -> np.ndarray:
         """``Σ_r`` :meth:`_enhanced` ``(r, p_r)``, summed in region order, itself cached.
