@@ -277,8 +277,8 @@ def _animate_rows():
         (
             "--preset",
             "x264's speed preset: the same quality at crf 16, faster presets take less CPU "
-            "and write larger files (superfast on man-mouth: 3.8 against 5.1 ms a frame, "
-            "2.8 times the bytes)",
+            "and write larger files (superfast on man-mouth's animation, one x264 thread: "
+            "3.1 against 4.0-4.4 ms a frame, 3.1 times the bytes)",
             {"choices": PRESETS, "default": "veryfast"},
         ),
     ]
