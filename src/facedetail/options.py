@@ -76,7 +76,7 @@ def _gaze_rows():
 def _synthesis_rows():
     from typing import get_args
 
-    from .synthesis import MODES, Colour, SynthesisSettings, Warp
+    from .synthesis import MODES, Colour, MouthInterior, SynthesisSettings, Warp
 
     d = _defaults(SynthesisSettings)
     return [
@@ -104,6 +104,13 @@ def _synthesis_rows():
             "how Cr, Cb are made: blend (per region, half resolution) or select (their "
             "detail chosen like the luminance's high bands, full resolution)",
             {"choices": get_args(Colour), "default": d["colour"]},
+        ),
+        (
+            "--mouth-interior",
+            "a mouth opened wider than any prototype's: fill (paint the opening as a "
+            "cavity shaded from the actor's lip colour) or stretch (the widest prototypes' "
+            "interior stretched, streaked)",
+            {"choices": get_args(MouthInterior), "default": d["mouth_interior"]},
         ),
         (
             "--warp-step",
@@ -449,6 +456,7 @@ def synthesis_settings(args: argparse.Namespace):
         warp=args.target_warp,
         warp_step=args.warp_step,
         colour=args.colour,
+        mouth_interior=args.mouth_interior,
     )
     return settings.validate()
 

@@ -58,6 +58,7 @@ from ._kernels import start_warm_up
 from .modes import MODES, Mode
 from .synthesizer import (
     Colour,
+    MouthInterior,
     Selection,
     SpanCheck,
     SynthesisSettings,
@@ -72,6 +73,7 @@ __all__ = [
     "ClampWarning",
     "Colour",
     "Mode",
+    "MouthInterior",
     "Selection",
     "SpanCheck",
     "SynthesisSettings",

@@ -38,6 +38,7 @@ from ..regions import tile_edges
 from ..statistics import band_tile_windows
 from . import _kernels
 from ._masks import _band_grid, _BandGrid, region_tile_masks
+from ._mouth import MouthFill
 from .modes import Mode, spec
 from .weights import FrameWeights
 
@@ -45,6 +46,7 @@ __all__ = [
     "SPAN_TOLERANCE",
     "Colour",
     "Interpolation",
+    "MouthInterior",
     "Selection",
     "SpanCheck",
     "StatsGroup",
@@ -57,6 +59,7 @@ Interpolation = Literal["bicubic", "lanczos", "bilinear"]
 StatsGroup = Literal["tile", "level", "band"]
 Warp = Literal["piecewise_affine", "beier_neely"]
 Colour = Literal["blend", "select"]
+MouthInterior = Literal["fill", "stretch"]
 _YCC_TO_RGB32 = _YCC_TO_RGB.astype(np.float32)  # the compose kernel's steps in float32
 _CV2_INTERPOLATION = {
     "bicubic": cv2.INTER_CUBIC,
@@ -157,6 +160,14 @@ class SynthesisSettings:
         of one prototype's high bands under one region's masks), > 0.
     max_gain : float
         Largest amplification ``matched`` applies to a tile's blended band (>= 1).
+    mouth_interior : {"fill", "stretch"}
+        A target mouth opened wider than every prototype's (by more than 5 % of the
+        mouth's width) and more than 5 times the reference's lip gap has no interior
+        in the model to show.  ``fill`` (default) paints its opening as a cavity
+        shaded from the actor's lip colour, fading in up to 15 % and 10 times;
+        ``stretch`` leaves what the warp draws, the reference's gap stretched, which
+        shows as vertical streaks (an actor filmed with closed lips: her lip line).
+        Openings the prototypes cover are the same either way.
 
     Example
     -------
@@ -174,6 +185,7 @@ class SynthesisSettings:
     colour: Colour = "blend"
     cache_mb: float = 128.0
     max_gain: float = 4.0
+    mouth_interior: MouthInterior = "fill"
 
     def validate(self) -> SynthesisSettings:
         """Raise :class:`~facedetail.errors.InputError` naming the first bad field (its CLI flag).
@@ -201,6 +213,7 @@ class SynthesisSettings:
             ("interpolation", Interpolation),
             ("stats_group", StatsGroup),
             ("colour", Colour),
+            ("mouth_interior", MouthInterior),
         ):
             value = getattr(self, name)
             _check(
@@ -434,6 +447,7 @@ class _ModelArrays:
         self.border = border_lines(canvas)
         self.reference_lines = warp_lines(model.segments, model.reference, self.border)
         self.mesh = mesh(model.reference, canvas)
+        self.mouth = MouthFill.of(model, self.neutral_rgb)
 
     def colour_split(self, model: ActorModel) -> tuple[np.ndarray, np.ndarray]:
         """Per prototype, Cr and Cb split by the pyramid's low-pass (made on first use).
@@ -1227,7 +1241,7 @@ class Synthesizer:
             Target points, canvas coordinates.
         times : dict, optional
             If given, the seconds of every stage are added to it (``compose``,
-            ``warp map``, ``remap``, ``paste``).
+            ``warp map``, ``remap``, ``mouth interior``, ``paste``).
 
         Returns
         -------
@@ -1253,6 +1267,9 @@ class Synthesizer:
             rgb, src, None, _CV2_INTERPOLATION[self.interpolation], borderMode=cv2.BORDER_REPLICATE
         )
         clock.tick("remap")
+        if self._settings.mouth_interior == "fill" and arrays.mouth is not None:
+            arrays.mouth.paint(warped, target)
+        clock.tick("mouth interior")
         frame = m.neutral_frame.copy()
         x0, y0, bw, bh = m.box
         _kernels._paste_kernel(warped, arrays.paste_alpha, frame[y0 : y0 + bh, x0 : x0 + bw])
