@@ -48,6 +48,20 @@ def test_no_holes_where_a_constant_border_would_leave_them(fill):
     assert abs(out[hole].mean() - img.mean()) < 20
 
 
+def test_the_blurred_fill_shows_the_edge_not_what_lies_inside_it():
+    # A dark band 10-20 px below the top edge (hair above a forehead), the frame moved down
+    # by 40 px: a mirror at the edge brings the band into the uncovered strip, the extended
+    # edge does not.
+    img = np.full((120, 80, 3), 200, np.uint8)
+    img[10:20] = 30
+    down = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 40.0]])
+    mirrored = posed(img, down, "reflect")
+    assert mirrored[21:31].max() <= 30  # the band (source rows 19..10), mirrored into the strip
+    blurred = posed(img, down, "blur")
+    assert blurred[:25].min() >= 190  # the edge's grey; the moved band starts at row 50
+    np.testing.assert_array_equal(blurred[60:], img[20:-40])
+
+
 def test_hole_fraction_counts_the_uncovered_pixels():
     assert hole_fraction(IDENTITY, (10, 10)) == 0.0
     assert hole_fraction(np.array([[1.0, 0, 2], [0, 1.0, 0]]), (10, 10)) == pytest.approx(0.2)

@@ -10,12 +10,10 @@ Synthesis renders the face in the actor's neutral head position, on the
 neutral frame's background.  :func:`posed` moves the whole rendered frame by
 the driver's in-plane head motion (a similarity: rotation, uniform scale,
 translation) about the actor's neutral framing.  Moving a frame uncovers its
-border; the uncovered strip is filled by mirroring the frame at its edge
-(``cv2.BORDER_REFLECT_101``): on the real clips the head moves by a few
-pixels, and a mirrored strip of background, hair or shirt that thin does not
-read as a seam, while a constant colour does and a zoom would crop the
-actor's framing in every frame.  :func:`hole_fraction` says how much of the
-frame the mirror fills.
+border; the uncovered strip is filled from the frame's edge, extended outwards
+and blurred (or mirrored, ``fill="reflect"``): a constant colour reads as a
+seam, and a zoom would crop the actor's framing in every frame.
+:func:`hole_fraction` says how much of the frame the fill covers.
 """
 
 from __future__ import annotations
@@ -60,8 +58,10 @@ def posed(frame: np.ndarray, similarity: np.ndarray, fill: Fill = "blur") -> np.
         as :attr:`facedetail.driving.Drive.pose` holds it.
     fill : {"blur", "reflect"}
         How the uncovered border is filled: ``reflect`` mirrors the frame at
-        its edge; ``blur`` (default) blurs that mirror image, blended in over
-        a few pixels, so a wide strip shows no mirrored copy of the background.
+        its edge; ``blur`` (default) extends the edge outwards (each border
+        pixel repeated) and blurs it, blended in over a few pixels, so a wide
+        strip shows the colours at the frame's edge and nothing from inside it
+        (a mirror shows the hair of a head moved down, or an ear).
 
     Returns
     -------
@@ -98,9 +98,14 @@ def posed(frame: np.ndarray, similarity: np.ndarray, fill: Fill = "blur") -> np.
     # frame is not a hard line; outside it only the blurred mirror shows.
     alpha = cv2.GaussianBlur(hole.astype(np.float32), (0, 0), FEATHER / 2)
     alpha = np.maximum(alpha, hole)[..., None]
-    # Blurred at a quarter of the size (then enlarged): the same look at 1/16 of the cost.
-    small = cv2.resize(out, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
-    small = cv2.GaussianBlur(small, (0, 0), BLUR_SIGMA / 4, borderType=cv2.BORDER_REFLECT_101)
+    # The edge extended outwards (each border pixel repeated), not mirrored: a mirror
+    # brings into a strip as wide as the head moved whatever lies that far inside the
+    # edge, and the hair above a head moved down by 50 px came out as a dark blur
+    # floating over it.  Blurred at a quarter of the size (then enlarged): the same
+    # look at 1/16 of the cost.
+    edge = cv2.warpAffine(frame, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    small = cv2.resize(edge, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), BLUR_SIGMA / 4, borderType=cv2.BORDER_REPLICATE)
     blurred = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
     mixed = out + (blurred - out) * alpha
     return np.clip(np.rint(mixed), 0, 255).astype(np.uint8)
