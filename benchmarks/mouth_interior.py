@@ -60,6 +60,8 @@ def measure_pair(model_path: str, drive_path: str, save: Path | None) -> dict:
     model = load_model(model_path)
     drive = load_drive(drive_path, model)
     fill = Synthesizer(model)
+    if fill._arrays.mouth is None:
+        return {"model": Path(model_path).stem, "skipped": "the model's points have no lips"}
     stretch = fill.replace(mouth_interior="stretch")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the clamp warning animate prints
@@ -94,7 +96,6 @@ def measure_pair(model_path: str, drive_path: str, save: Path | None) -> dict:
         "filled_frames": len(frames),
         "whole_frames": int((amounts >= 1).sum()),
         "widest_prototype_gap_px": round(fill._arrays.mouth.widest, 2),
-        "reference_gap_px": round(fill._arrays.mouth.reference_gap, 2),
     }
     for key, values in rows.items():
         if values:

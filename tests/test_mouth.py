@@ -20,9 +20,9 @@ OPEN = np.array(
 )
 
 
-def _fill(widest=2.0, reference_gap=1.0, width=40.0):
+def _fill(widest=2.0, width=40.0):
     colour = np.array([0.8, 0.4, 0.4], np.float32)
-    return MouthFill(np.arange(8), (2, 6), colour, widest, reference_gap, width)
+    return MouthFill(np.arange(8), (2, 6), colour, widest, width)
 
 
 def test_the_outline_passes_through_every_point_and_keeps_the_corners():
@@ -43,34 +43,35 @@ def test_the_outline_passes_through_every_point_and_keeps_the_corners():
 
 def test_coinciding_points_give_their_polygon():
     closed = OPEN.copy()
-    closed[[1, 2, 3]] = closed[[7, 6, 5]]
-    closed[1] = closed[0]  # two points on top of each other
+    closed[1] = closed[0]  # two points of the upper lip on top of each other
     outline = inner_contour(closed)
-    assert np.isfinite(outline).all()
+    n = _mouth.CONTOUR_SAMPLES
+    assert len(outline) == 4 + 4 * n  # the upper lip's 4 points, the lower lip's curve
+    np.testing.assert_array_equal(outline[:4], closed[:4])
+    np.testing.assert_allclose(outline[4::n], closed[4:], atol=1e-9)
 
 
-def test_the_amount_ramps_with_the_excess_and_the_magnification():
-    fill = _fill(widest=10.0, reference_gap=2.0, width=100.0)
+def test_the_amount_ramps_with_the_excess_and_the_multiple_of_the_widest():
+    fill = _fill(widest=4.0, width=100.0)
     target = np.zeros((8, 2))
 
-    def at(gap):
+    def at(gap, of=fill):
         target[6] = (0, gap)
-        return fill.amount(target)
+        return of.amount(target)
 
     assert at(0.0) == 0.0
-    assert at(10.0 + 5.0) == 0.0  # 5 % of the width over the widest: where it starts
-    # 10 % over the widest (half of the ramp) and 10 times the reference's gap (whole)
-    assert at(20.0) == pytest.approx(0.5)
-    assert at(25.0) == pytest.approx(1.0)
-    narrow = _fill(widest=10.0, reference_gap=4.0, width=100.0)
-    target[6] = (0, 30.0)  # far past the widest, but 7.5 times a 4 px gap: half of it
-    assert narrow.amount(target) == pytest.approx(0.5)
+    assert at(4.0 + 5.0) == 0.0  # 5 % of the width over the widest: where it starts
+    assert at(18.0) == pytest.approx(0.9 * 0.5)  # 14 % over, 4.5 times the widest
+    assert at(24.0) == pytest.approx(1.0)  # 20 % over, 6 times
+    # A prototype's real interior drawn 2.5 times its height is left as the warp draws it,
+    # however many pixels wider the target opens.
+    assert at(100.0, _fill(widest=40.0, width=100.0)) == 0.0
 
 
 def test_an_opening_the_prototypes_cover_is_left_bit_for_bit():
     image = np.random.default_rng(0).random((100, 100, 3)).astype(np.float32)
     before = image.copy()
-    assert _fill(widest=25.0).paint(image, OPEN) == 0.0
+    assert _fill(widest=19.0).paint(image, OPEN) == 0.0  # 20 px: 5 % of 40 over 19
     np.testing.assert_array_equal(image, before)
 
 
@@ -86,6 +87,23 @@ def test_a_wide_opening_is_the_shaded_cavity_inside_and_untouched_outside():
     assert image[50, 36, 0] < image[50, 50, 0]
     assert (image[:35] == np.float32(0.9)).all() and (image[66:] == np.float32(0.9)).all()
     assert (image[:, :24] == np.float32(0.9)).all() and (image[:, 77:] == np.float32(0.9)).all()
+
+
+def test_a_mirrored_mouth_is_shaded_the_same_way_up():
+    mirrored = OPEN.copy()
+    mirrored[:, 0] = 100 - mirrored[:, 0]  # point 60 on the right, 64 on the left
+    upright = np.full((100, 100, 3), 0.9, np.float32)
+    flipped = upright.copy()
+    _fill().paint(upright, OPEN)
+    _fill().paint(flipped, mirrored)
+    np.testing.assert_allclose(flipped[:, 1:], upright[:, ::-1][:, :-1], atol=0.02)
+    assert flipped[44, 50, 0] < flipped[56, 50, 0]
+
+
+def test_the_cavity_only_darkens():
+    dark = np.full((100, 100, 3), 0.02, np.float32)
+    _fill().paint(dark, OPEN)
+    assert (dark == np.float32(0.02)).all()
 
 
 def test_a_marker_set_has_no_lips_to_fill():
@@ -150,6 +168,7 @@ def test_the_actors_own_frames_are_the_same_with_and_without_the_fill():
     syn = synthetic_model()
     fill = Synthesizer(syn.model)
     stretch = fill.replace(mouth_interior="stretch")
+    assert fill._arrays.mouth is not None  # the model has lips to fill
     for t in range(0, len(syn.points), 3):
         a, _ = fill.synthesize(syn.points[t], "auto")
         b, _ = stretch.synthesize(syn.points[t], "auto")

@@ -216,6 +216,9 @@ class Evaluator:
         self.pyramid: SteerablePyramid = self.synth.pyramid
         x0, y0, w, h = self.model.box
         self.crop = (slice(y0, y0 + h), slice(x0, x0 + w))
+        # The real frame's own interior goes back as it is: no cavity painted over a mouth
+        # opened wider than the prototypes' (synthesis._mouth).
+        self._as_filmed = self.synth.replace(mouth_interior="stretch")
 
     # ---------------------------------------------------------------- geometry
     def pose_normalized(self, frame: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -237,7 +240,7 @@ class Evaluator:
             m.config.interpolation,
             align=m.config.align,
         )
-        return self.synth.render(rgb_to_ycc(aligned), target)
+        return self._as_filmed.render(rgb_to_ycc(aligned), target)
 
     def synthesize(self, mode: str, frame: np.ndarray, points: np.ndarray) -> np.ndarray:
         if mode == "warp_only":
@@ -657,6 +660,7 @@ def run_evaluation(
             "auto_threshold": s.auto_threshold,
             "warp": s.warp,
             "colour": s.colour,
+            "mouth_interior": s.mouth_interior,
             "warp_step": s.warp_step,
             "min_points": synth.min_points,
             "lambda": animation.lam,

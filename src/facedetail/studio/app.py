@@ -614,7 +614,7 @@ class StudioState:
         arrays; its own caches make it independent of the drags' synthesizer and lock)."""
         with self._video_guard:
             if self._video_synth is None:
-                self._video_synth = NeutralPoseSynthesizer(self.model)
+                self._video_synth = NeutralPoseSynthesizer(self.model, self.synth.settings)
             return self._video_synth
 
     def close(self) -> None:

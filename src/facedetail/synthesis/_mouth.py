@@ -9,11 +9,13 @@ vertical streaks of lip colour (woman-eyes driven by man-mouth's shout).
 There, the opening is painted instead: the actor's own lip colour darkened, as
 a mouth's interior is in the shadow of the lips, darkest under the upper lip and
 in the corners, lighter towards the lower lip where a tongue catches the light.
-It fades in with how far the target's gap exceeds the widest prototype's, so a
-mouth within what the prototypes show is left exactly as the warp draws it, and
-with how far the reference's gap is magnified: a prototype's teeth aligned into a
-16 px gap and drawn 50 px tall are still teeth (man-pucker driven by man-mouth's
-shout, at most 3.9x), a closed lip line drawn 30 times its height is streaks.
+It fades in with how far the target's gap exceeds the widest prototype's, both in
+pixels and as a multiple of it, so a mouth within what the prototypes show is left
+exactly as the warp draws it: a prototype's teeth drawn twice their height are
+still teeth (man-pucker driven by man-mouth's shout, at most 2.2 times his widest;
+woman-frown by the same shout, 1.6 times), a closed lip line of 3.3 px drawn
+10-19 times its height is streaks (woman-eyes).  The cavity only darkens: where
+the warp drew an interior darker than the cavity, that stays.
 
 The fill needs the lips of a named layout (``dlib68``, ``dlib68_iris``); a
 marker set has no lips to find and is left as the warp draws it.
@@ -35,11 +37,10 @@ from ..actor import ActorModel
 #: by stretching it, one wider by a sixth of the mouth is not.
 START = 0.05
 FULL = 0.15
-#: ... and where the target's gap is this many times the reference's, whole at
-#: :data:`MAGNIFIED_FULL` (decided on woman-eyes, whose 1.4 px gap a driver opens 10-43
-#: times, and man-pucker, whose 16.5 px gap shows his own teeth at up to 3.9 times).
-MAGNIFIED = 5.0
-MAGNIFIED_FULL = 10.0
+#: ... and where the target's gap is this many times the widest prototype's, whole at
+#: :data:`MAGNIFIED_FULL`: the real interior drawn three times its height and more.
+MAGNIFIED = 3.0
+MAGNIFIED_FULL = 6.0
 #: The cavity's brightness as fractions of the lip colour: under the upper lip, at the lower.
 SHADE_TOP = 0.15
 SHADE_BOTTOM = 0.45
@@ -95,9 +96,8 @@ class MouthFill:
     colour : ndarray, shape (3,), float32
         The actor's lip colour (RGB, 0..1): the median over the neutral's lips.
     widest : float
-        The widest prototype's lip gap, canvas px (reference geometry).
-    reference_gap : float
-        The reference's lip gap, canvas px (at least half a pixel).
+        The widest prototype's lip gap, px (its shape with the head pose removed),
+        at least half a pixel.
     width : float
         The reference's mouth width, canvas px.
     """
@@ -106,7 +106,6 @@ class MouthFill:
     gap: tuple[int, int]
     colour: np.ndarray
     widest: float
-    reference_gap: float
     width: float
 
     @classmethod
@@ -131,8 +130,7 @@ class MouthFill:
         colour = np.median(neutral_rgb[lips.astype(bool)], axis=0).astype(np.float32)
         gaps = np.linalg.norm(model.canvas_points[:, bottom] - model.canvas_points[:, top], axis=-1)
         width = float(np.linalg.norm(ref[inner[4]] - ref[inner[0]]))
-        own = max(float(np.linalg.norm(ref[bottom] - ref[top])), 0.5)
-        return cls(inner, (top, bottom), colour, float(gaps.max()), own, max(width, 1.0))
+        return cls(inner, (top, bottom), colour, max(float(gaps.max()), 0.5), max(width, 1.0))
 
     def amount(self, target: np.ndarray) -> float:
         """How much of the cavity the target's opening shows, 0 (none) to 1.
@@ -146,7 +144,7 @@ class MouthFill:
         gap = float(np.linalg.norm(target[bottom] - target[top]))
         excess = (gap - self.widest) / self.width
         beyond = np.clip((excess - START) / (FULL - START), 0.0, 1.0)
-        stretched = (gap / self.reference_gap - MAGNIFIED) / (MAGNIFIED_FULL - MAGNIFIED)
+        stretched = (gap / self.widest - MAGNIFIED) / (MAGNIFIED_FULL - MAGNIFIED)
         return float(beyond * np.clip(stretched, 0.0, 1.0))
 
     def paint(self, image: np.ndarray, target: np.ndarray) -> float:
@@ -183,8 +181,10 @@ class MouthFill:
         cv2.fillPoly(mask, [fixed], 255, cv2.LINE_AA, shift=4)
         cover = cv2.GaussianBlur(mask.astype(np.float32) * (alpha / 255), (0, 0), blur)
         along = (corner1 - corner0) / width
-        down = np.array([-along[1], along[0]])  # image y grows downwards
         upper, lower = target[self.gap[0]], target[self.gap[1]]
+        down = np.array([-along[1], along[0]])
+        if (lower - upper) @ down < 0:  # a mirrored mouth: its corners the other way round
+            down = -down
         ys, xs = np.mgrid[y0:y1, x0:x1]
         depth = max(float((lower - upper) @ down), 1.0)
         t = np.clip(((xs - upper[0]) * down[0] + (ys - upper[1]) * down[1]) / depth, 0, 1)
@@ -195,5 +195,5 @@ class MouthFill:
         )
         cavity = shade[..., None].astype(np.float32) * self.colour
         box = image[y0:y1, x0:x1]
-        box += cover[..., None] * (cavity - box)
+        box += cover[..., None] * (np.minimum(cavity, box) - box)
         return alpha

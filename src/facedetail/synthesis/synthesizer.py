@@ -36,7 +36,7 @@ from ..alignment import _YCC_TO_RGB, apply_affine, border_lines, warp_lines, ycc
 from ..errors import ClampWarning, InputError
 from ..regions import tile_edges
 from ..statistics import band_tile_windows
-from . import _kernels
+from . import _kernels, _reach
 from ._masks import _band_grid, _BandGrid, region_tile_masks
 from ._mouth import MouthFill
 from .modes import Mode, spec
@@ -478,11 +478,9 @@ class _ModelArrays:
         alpha = cv2.GaussianBlur(model.face_mask.astype(np.float32), (0, 0), blur)
         self.face_alpha = np.clip(2.0 * alpha, 0.0, 1.0).astype(np.float32)
         # 0 at the canvas border, 1 a few pixels in: the pasted box has no seam.
-        ramp = max(2, round(_PASTE_RAMP * min(canvas)))
-        ey = np.minimum(np.arange(canvas[0]), np.arange(canvas[0])[::-1])
-        ex = np.minimum(np.arange(canvas[1]), np.arange(canvas[1])[::-1])
-        edge = np.minimum.outer(ey, ex).astype(np.float32)
-        self.paste_alpha = np.clip(edge / ramp, 0.0, 1.0)
+        self.paste_ramp = max(2, round(_PASTE_RAMP * min(canvas)))
+        self.paste_alpha = _reach.paste_ramp(canvas, self.paste_ramp)
+        self.clearance = _reach.clearances(model.reference, canvas)
 
 
 class _MaskArrays:
@@ -702,6 +700,7 @@ class Synthesizer:
     stats_group = _setting("stats_group")
     cache_mb = _setting("cache_mb")
     max_gain = _setting("max_gain")
+    mouth_interior = _setting("mouth_interior")
     pyramid = _view("_arrays", "pyramid", "The canvas's steerable pyramid.")
     stacks = _view("_arrays", "stacks", "Per band, the prototypes' band (n, h, w), float32.")
     stacks_by_shape = _view("_arrays", "stacks_by_shape", "High-band stacks per resolution.")
@@ -1233,6 +1232,11 @@ class Synthesizer:
     ) -> np.ndarray:
         """Warp a synthesized canvas onto the target geometry and paste it into the frame.
 
+        A target that comes near the canvas's edge (a chin dropped further than any
+        prototype's) is warped into the frame beyond it (:mod:`._reach`), and a mouth
+        opened far wider than any prototype's gets a painted interior
+        (``settings.mouth_interior``, :mod:`._mouth`).
+
         Parameters
         ----------
         canvas : ndarray, shape (H, W, 3)
@@ -1259,7 +1263,22 @@ class Synthesizer:
             rgb,
         )
         clock.tick("compose")
-        src = self.warp_map(target)
+        x0, y0, bw, bh = m.box
+        sides = (0, 0, 0, 0)
+        if self._settings.warp == "piecewise_affine":
+            sides = _reach.reach(target, arrays.clearance, m.canvas_shape, m.box, m.frame_size)
+        if any(sides):  # the target nears the canvas's edge: the warp reaches into the frame
+            left, top, right, bottom = sides
+            grown = _reach.reached_mesh(arrays.mesh, sides)
+            shift = np.array([left, top], dtype=np.float64)
+            x0, y0, bw, bh = x0 - left, y0 - top, bw + left + right, bh + top + bottom
+            around = m.neutral_frame[y0 : y0 + bh, x0 : x0 + bw].astype(np.float32) / 255
+            around[top : top + rgb.shape[0], left : left + rgb.shape[1]] = rgb
+            rgb, target = around, target + shift
+            src = piecewise_affine_map(grown, target, m.reference + shift)
+            alpha = _reach.paste_ramp(grown.shape, arrays.paste_ramp)
+        else:
+            src, alpha = self.warp_map(target), arrays.paste_alpha
         clock.tick("warp map")
         # The (H, W, 2) map as one argument: its x and y planes as two would be strided
         # views, which OpenCV copies first (1.07 ms against 0.56 on man-mouth, same pixels).
@@ -1271,8 +1290,7 @@ class Synthesizer:
             arrays.mouth.paint(warped, target)
         clock.tick("mouth interior")
         frame = m.neutral_frame.copy()
-        x0, y0, bw, bh = m.box
-        _kernels._paste_kernel(warped, arrays.paste_alpha, frame[y0 : y0 + bh, x0 : x0 + bw])
+        _kernels._paste_kernel(warped, alpha, frame[y0 : y0 + bh, x0 : x0 + bw])
         clock.tick("paste")
         return frame
 

@@ -1,0 +1,104 @@
+"""A target that reaches the canvas's edge: the warp extended into the frame around it.
+
+The canvas is the box around every prototype's face (and a margin), and the
+piecewise-affine mesh pins its border with a ring of points.  A target outside
+what the prototypes did, such as a shout driving an actor filmed with closed
+lips, can bring the chin down to that border or past it; the warped face is then
+cut off at the box's edge and pasted over the neutral frame's own neck, which
+shows as a horizontal seam across it.  Here, when the target comes closer to a
+side than half the reference's own distance to it, that side of the output
+reaches further into the frame by the shortfall: the ring moves out with it (the
+same triangles), and the source there is the neutral frame itself, which is what
+the canvas shows at its border (the ring holds it in place when the prototypes
+are aligned).  The reach grows continuously from zero, so a target that stays
+clear of the border is rendered exactly as before, and one that comes near it
+is not switched abruptly to another warp.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._piecewise_affine import Mesh, _ring
+
+#: A side reaches out once the target is closer to it than this fraction of the
+#: reference's own distance to it (the background between them squeezed to half).
+CLEARANCE = 0.5
+
+
+def clearances(reference: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Per side (left, top, right, bottom), the distance below which it reaches out, px.
+
+    Example
+    -------
+    >>> clearances(np.array([[10.0, 20.0], [30.0, 40.0]]), (50, 60)).tolist()
+    [5.0, 10.0, 14.5, 4.5]
+    """
+    h, w = shape
+    lo, hi = reference.min(axis=0), reference.max(axis=0)
+    return CLEARANCE * np.array([lo[0], lo[1], w - 1 - hi[0], h - 1 - hi[1]], dtype=np.float64)
+
+
+def reach(
+    target: np.ndarray,
+    clearance: np.ndarray,
+    shape: tuple[int, int],
+    box: tuple[int, int, int, int],
+    frame_size: tuple[int, int],
+) -> tuple[int, int, int, int]:
+    """How far (px: left, top, right, bottom) the output reaches past the canvas for ``target``.
+
+    Parameters
+    ----------
+    target : ndarray, shape (P, 2)
+        The target points (without the ring), canvas coordinates.
+    clearance : ndarray, shape (4,)
+        :func:`clearances` of the model.
+    shape : tuple of int
+        The canvas's ``(height, width)``.
+    box : tuple of int
+        The canvas's place in the frame, ``(x0, y0, width, height)``.
+    frame_size : tuple of int
+        The frame's ``(height, width)``: no side reaches past it.
+
+    Example
+    -------
+    >>> c = np.array([5.0, 5.0, 5.0, 5.0])
+    >>> reach(np.array([[10.0, 10.0], [20.0, 48.0]]), c, (50, 30), (100, 100, 30, 50), (400, 400))
+    (0, 0, 0, 4)
+    """
+    h, w = shape
+    x0, y0, bw, bh = box
+    fh, fw = frame_size
+    lo, hi = target.min(axis=0), target.max(axis=0)
+    gaps = np.array([lo[0], lo[1], w - 1 - hi[0], h - 1 - hi[1]])
+    short = np.ceil(np.maximum(clearance - gaps, 0.0)).astype(int)
+    room = (x0, y0, fw - (x0 + bw), fh - (y0 + bh))
+    left, top, right, bottom = (int(min(s, r)) for s, r in zip(short, room, strict=True))
+    return left, top, right, bottom
+
+
+def reached_mesh(base: Mesh, sides: tuple[int, int, int, int]) -> Mesh:
+    """``base``'s triangles with its ring on the border of the canvas grown by ``sides``.
+
+    The vertices are in the grown canvas's coordinates: the points shifted by
+    ``(left, top)``, then the ring (as many points as ``base``'s, in the same order).
+    """
+    left, top, right, bottom = sides
+    h, w = base.shape
+    grown = (h + top + bottom, w + left + right)
+    return Mesh(grown, _ring(grown), base.triangles)
+
+
+def paste_ramp(shape: tuple[int, int], ramp: float) -> np.ndarray:
+    """0 at the border of a ``shape`` box, 1 ``ramp`` px in (float32): a seamless paste.
+
+    Example
+    -------
+    >>> paste_ramp((4, 6), 2.0)[0].tolist(), paste_ramp((4, 6), 2.0)[1, 1]
+    ([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.5)
+    """
+    ey = np.minimum(np.arange(shape[0]), np.arange(shape[0])[::-1])
+    ex = np.minimum(np.arange(shape[1]), np.arange(shape[1])[::-1])
+    edge = np.minimum.outer(ey, ex).astype(np.float32)
+    return np.clip(edge / np.float32(ramp), 0.0, 1.0)
