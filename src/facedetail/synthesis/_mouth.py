@@ -23,6 +23,7 @@ marker set has no lips to find and is left as the warp draws it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -140,12 +141,14 @@ class MouthFill:
         >>> fill.amount(target)  # doctest: +SKIP
         0.0
         """
-        top, bottom = self.gap
-        gap = float(np.linalg.norm(target[bottom] - target[top]))
-        excess = (gap - self.widest) / self.width
-        beyond = np.clip((excess - START) / (FULL - START), 0.0, 1.0)
+        # Plain floats: every frame asks, and numpy's scalar calls cost more than the sums.
+        (x0, y0), (x1, y1) = target[self.gap[0]].tolist(), target[self.gap[1]].tolist()
+        gap = math.hypot(x1 - x0, y1 - y0)
+        if not math.isfinite(gap):  # the front ends refuse such points; nothing to paint
+            return 0.0
+        beyond = ((gap - self.widest) / self.width - START) / (FULL - START)
         stretched = (gap / self.widest - MAGNIFIED) / (MAGNIFIED_FULL - MAGNIFIED)
-        return float(beyond * np.clip(stretched, 0.0, 1.0))
+        return min(max(beyond, 0.0), 1.0) * min(max(stretched, 0.0), 1.0)
 
     def paint(self, image: np.ndarray, target: np.ndarray) -> float:
         """Paint the cavity into ``image`` (target geometry, RGB 0..1, in place).
