@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
+from facedetail.errors import InputError
 from facedetail.synthesis import Synthesizer
 from facedetail.synthesis._reach import clearances, paste_ramp, reach, reached_mesh
 
@@ -100,3 +101,30 @@ def test_a_jaw_past_the_canvas_is_drawn_past_it_with_no_seam(sweep):
     across = np.abs(out[rows, edge] - out[rows, edge - 1]).mean()
     beside = np.abs(out[rows, edge + 4] - out[rows, edge + 3]).mean()
     assert across < 2 * beside + 2
+
+
+def test_a_point_that_is_not_a_number_is_refused(small_model):
+    synth = Synthesizer(small_model)
+    target = synth.canvas_points(small_model.points[0])
+    target[30] = np.nan
+    with pytest.raises(InputError, match="target point 30 is not a number"):
+        synth.placement(target)
+
+
+def test_a_side_that_reaches_leaves_the_far_side_of_the_face_as_it_was(small_model, monkeypatch):
+    # The jaw past the right side: the ring points of the other sides stay, so the frame's
+    # left part (left of the nose) is the same bits as without the reach.
+    from facedetail.synthesis import _reach
+
+    synth = Synthesizer(small_model)
+    points = _jaw_to_the_right(small_model, small_model.canvas_shape[1] * 0.3)
+    target = synth.canvas_points(points)
+    assert synth.placement(target).sides[2] > 0 and not any(synth.placement(target).sides[:2])
+    n, regions = small_model.n_prototypes, small_model.n_regions
+    canvas = synth.canvas(synth.select(np.full((regions, n), 1 / n), "blend"))
+    reached = synth.render(canvas, target)
+    monkeypatch.setattr(_reach, "reach", lambda *a: (0, 0, 0, 0))
+    plain = synth.render(canvas, target)
+    nose = int(points[27:31, 0].min())
+    np.testing.assert_array_equal(reached[:, :nose], plain[:, :nose])
+    assert np.abs(reached.astype(int) - plain).max() > 20  # ... and the right side differs

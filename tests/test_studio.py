@@ -130,15 +130,27 @@ def test_png_render_is_the_library_image_exactly(model, server, client):
     assert np.array_equal(decode(r.content), exact)
 
 
-def test_a_cropped_render_is_the_face_box_over_the_background(model, client):
+@pytest.mark.parametrize("reach", [False, True])
+def test_a_cropped_render_is_the_face_box_over_the_background(model, client, reach):
     """The page's drag loop asks for the face box only; with the neutral frame it has from
-    /api/background it makes the full image, exactly the uncropped one."""
-    pts = np.asarray(model.points[0], dtype=float)
+    /api/background it makes the full image, exactly the uncropped one.  A jaw dragged past
+    the canvas's edge is drawn past the model's box (synthesis._reach): the box sent is the
+    grown one."""
+    pts = np.array(model.points[0], dtype=float)  # a copy: the model is the module's
     pts[57] += (0, 4)
+    x0, y0, w, h = model.box
+    room = {"left": x0, "right": model.frame_size[1] - (x0 + w)}
+    side = max(room, key=room.get)
+    assert room[side] > 8  # the synthetic frame has room beside the box
+    if reach:  # the jaw line dragged out of the canvas, on the side with room
+        pts[:17, 0] += (w if side == "right" else -w) * 0.4
     full = client.post("/api/render", json=body(model, pts, format="png"))
     crop = client.post("/api/render", json=body(model, pts, format="png", crop=True))
     x0, y0, w, h = json.loads(crop.headers["x-studio"])["box"]
-    assert [x0, y0, w, h] == [int(v) for v in model.box]
+    if reach:
+        assert w > model.box[2] and h == model.box[3]
+    else:
+        assert [x0, y0, w, h] == [int(v) for v in model.box]
     made = decode(client.get("/api/background").content)
     assert np.array_equal(made, model.neutral_frame)
     made[y0 : y0 + h, x0 : x0 + w] = decode(crop.content)

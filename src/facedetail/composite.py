@@ -83,9 +83,12 @@ def posed(frame: np.ndarray, similarity: np.ndarray, fill: Fill = "blur") -> np.
     if fill not in FILLS:
         raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
     h, w = frame.shape[:2]
-    out = cv2.warpAffine(
-        frame, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
-    )
+    # The edge extended outwards (each border pixel repeated) for "blur", not mirrored: a
+    # mirror brings into a strip as wide as the head moved whatever lies that far inside
+    # the edge, and the hair above a head moved down by 50 px came out as a dark blur
+    # floating over it.  Inside the frame the two borders give the same pixels.
+    border = cv2.BORDER_REFLECT_101 if fill == "reflect" else cv2.BORDER_REPLICATE
+    out = cv2.warpAffine(frame, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=border)
     if fill == "reflect":
         return out
     covered = cv2.warpAffine(
@@ -95,16 +98,11 @@ def posed(frame: np.ndarray, similarity: np.ndarray, fill: Fill = "blur") -> np.
     if not hole.any():
         return out
     # The blend reaches FEATHER px into the covered frame, so the edge of the moved
-    # frame is not a hard line; outside it only the blurred mirror shows.
+    # frame is not a hard line; outside it only the blurred edge shows.
     alpha = cv2.GaussianBlur(hole.astype(np.float32), (0, 0), FEATHER / 2)
     alpha = np.maximum(alpha, hole)[..., None]
-    # The edge extended outwards (each border pixel repeated), not mirrored: a mirror
-    # brings into a strip as wide as the head moved whatever lies that far inside the
-    # edge, and the hair above a head moved down by 50 px came out as a dark blur
-    # floating over it.  Blurred at a quarter of the size (then enlarged): the same
-    # look at 1/16 of the cost.
-    edge = cv2.warpAffine(frame, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    small = cv2.resize(edge, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
+    # Blurred at a quarter of the size (then enlarged): the same look at 1/16 of the cost.
+    small = cv2.resize(out, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
     small = cv2.GaussianBlur(small, (0, 0), BLUR_SIGMA / 4, borderType=cv2.BORDER_REPLICATE)
     blurred = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
     mixed = out + (blurred - out) * alpha
@@ -114,7 +112,7 @@ def posed(frame: np.ndarray, similarity: np.ndarray, fill: Fill = "blur") -> np.
 def hole_fraction(similarity: np.ndarray, size: tuple[int, int]) -> float:
     """Fraction of the output that moving a frame by ``similarity`` uncovers.
 
-    What a constant fill would show, and :func:`posed` fills by mirroring:
+    What a constant fill would show, and :func:`posed` fills from the frame's edge:
     the pixels whose source (through the inverse similarity) lies outside
     the frame.
 

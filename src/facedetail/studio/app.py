@@ -34,7 +34,7 @@ Routes
 ``GET /``                 the page; ``/static/*`` its script and style
 ``GET /api/model``        what the page needs: points, prototypes, groups, regions, modes
 ``GET /api/thumb/{i}``    a prototype's thumbnail (JPEG)
-``GET /api/background``   the neutral frame (PNG): every image outside the face box
+``GET /api/background``   the neutral frame (PNG): every image outside the box a render reports
 ``POST /api/render``      points + mode (+ compare mode) -> JPEG or PNG (the frame, or with
                           ``crop`` only the face box), metadata header
 ``POST /api/regions``     points -> the region map in the face's displayed geometry (PNG)
@@ -518,7 +518,9 @@ class StudioState:
                 images.append(synthesize_checked(self.synth, points, compare)[0])
             dt = time.perf_counter() - t0
             self.counts["rendered"] += 1
-        x0, y0, bw, bh = (int(v) for v in self.model.box)
+        # A target near the canvas's edge is drawn past the model's box: crop to what was
+        # pasted (the same for the compare image: the same points).
+        x0, y0, bw, bh = self.synth.paste_box(self.synth.canvas_points(points))
         if crop:
             images = [f[y0 : y0 + bh, x0 : x0 + bw] for f in images]
         image = np.concatenate(images, axis=1) if len(images) > 1 else images[0]
@@ -549,7 +551,7 @@ class StudioState:
 
         The region map lives on the tile grid of the reference geometry; the face shown is
         that geometry warped onto the points, so the map is warped by the synthesizer's own
-        warp (:meth:`~facedetail.synthesis.Synthesizer.warp_map`).
+        warp (:meth:`~facedetail.synthesis.Synthesizer.placement`, grown where the face is).
 
         Returns
         -------
@@ -557,18 +559,19 @@ class StudioState:
             Region + 1; 0 where no region is (outside the face and the canvas).
         """
         m = self.model
-        target = self.synth.canvas_points(points)
-        src = self.synth.warp_map(target)
+        place = self.synth.placement(self.synth.canvas_points(points))
+        left, top, right, bottom = place.sides
+        labels = np.pad(self.canvas_labels, ((top, bottom), (left, right)))
         warped = cv2.remap(
-            self.canvas_labels,
-            src,
+            labels,
+            place.map,
             None,
             cv2.INTER_NEAREST,
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=0,
         )
         h, w = m.frame_size
-        x0, y0, bw, bh = m.box
+        x0, y0, bw, bh = place.box
         out = np.zeros((h, w), np.uint8)
         out[y0 : y0 + bh, x0 : x0 + bw] = warped
         return out

@@ -7,19 +7,21 @@ lips, can bring the chin down to that border or past it; the warped face is then
 cut off at the box's edge and pasted over the neutral frame's own neck, which
 shows as a horizontal seam across it.  Here, when the target comes closer to a
 side than half the reference's own distance to it, that side of the output
-reaches further into the frame by the shortfall: the ring moves out with it (the
-same triangles), and the source there is the neutral frame itself, which is what
-the canvas shows at its border (the ring holds it in place when the prototypes
-are aligned).  The reach grows continuously from zero, so a target that stays
-clear of the border is rendered exactly as before, and one that comes near it
-is not switched abruptly to another warp.
+reaches further into the frame by the shortfall: the ring points on that side
+move out with it (the same triangles), and the source there is the neutral frame
+itself, which is what the canvas shows at its border (the ring holds it in place
+when the prototypes are aligned).  The reach grows from zero in whole pixels, so
+a target that stays clear of the border is rendered exactly as before, and one
+that comes near it is not switched abruptly to another warp.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from .._piecewise_affine import Mesh, _ring
+from .._piecewise_affine import Mesh
 
 #: A side reaches out once the target is closer to it than this fraction of the
 #: reference's own distance to it (the background between them squeezed to half).
@@ -78,16 +80,71 @@ def reach(
     return left, top, right, bottom
 
 
-def reached_mesh(base: Mesh, sides: tuple[int, int, int, int]) -> Mesh:
-    """``base``'s triangles with its ring on the border of the canvas grown by ``sides``.
+def grown_box(box: tuple[int, int, int, int], sides: tuple[int, int, int, int]):
+    """``box`` ``(x0, y0, width, height)`` grown by ``sides`` (left, top, right, bottom).
 
-    The vertices are in the grown canvas's coordinates: the points shifted by
-    ``(left, top)``, then the ring (as many points as ``base``'s, in the same order).
+    Example
+    -------
+    >>> grown_box((10, 20, 30, 40), (1, 2, 3, 4))
+    (9, 18, 34, 46)
+    """
+    x0, y0, bw, bh = box
+    left, top, right, bottom = sides
+    return (x0 - left, y0 - top, bw + left + right, bh + top + bottom)
+
+
+def reached_mesh(base: Mesh, sides: tuple[int, int, int, int]) -> Mesh:
+    """``base``'s triangles with its ring moved onto the border of the canvas grown by ``sides``.
+
+    The vertices are in the grown canvas's coordinates (the points shifted by
+    ``(left, top)``).  A ring point moves only across the sides it lies on, out to
+    their new place: the points of a side that does not grow stay where they were on
+    the canvas, so a chin reaching down changes nothing at the top of the face.
+
+    Example
+    -------
+    >>> from facedetail._piecewise_affine import mesh
+    >>> base = mesh(np.array([[10.0, 10.0], [20.0, 12.0], [15.0, 20.0]]), (32, 32))
+    >>> grown = reached_mesh(base, (0, 0, 0, 8))
+    >>> grown.shape, grown.ring[:, 1].max(), sorted(set(grown.ring[:, 0].tolist()))
+    ((40, 32), 39.0, [0.0, 7.75, 15.5, 23.25, 31.0])
     """
     left, top, right, bottom = sides
     h, w = base.shape
     grown = (h + top + bottom, w + left + right)
-    return Mesh(grown, _ring(grown), base.triangles)
+    ring = base.ring + np.array([left, top], dtype=np.float64)
+    for axis, low, high, end in ((0, 0, w - 1, grown[1] - 1), (1, 0, h - 1, grown[0] - 1)):
+        ring[base.ring[:, axis] == low, axis] = 0
+        ring[base.ring[:, axis] == high, axis] = end
+    return Mesh(grown, ring, base.triangles)
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where one target's face goes in the frame (:meth:`Synthesizer.placement`).
+
+    Attributes
+    ----------
+    map : ndarray, shape (H, W, 2), float32
+        For :func:`cv2.remap`: the source of every pixel of the box, in the reference
+        geometry shifted by the growth on the left and top.
+    box : tuple of int
+        ``(x0, y0, width, height)`` in the frame: the model's box, grown by ``sides``.
+    sides : tuple of int
+        The growth (left, top, right, bottom), px; all 0 for the model's own box.
+    alpha : ndarray, shape (H, W), float32
+        The paste ramp over the box.
+    """
+
+    map: np.ndarray
+    box: tuple[int, int, int, int]
+    sides: tuple[int, int, int, int]
+    alpha: np.ndarray
+
+    @property
+    def grown(self) -> bool:
+        """Whether the box is larger than the model's."""
+        return any(self.sides)
 
 
 def paste_ramp(shape: tuple[int, int], ramp: float) -> np.ndarray:

@@ -30,7 +30,7 @@ from scipy import ndimage
 
 from .. import _threads
 from .._beier_neely import field_map
-from .._piecewise_affine import mesh, piecewise_affine_map
+from .._piecewise_affine import Mesh, mesh, piecewise_affine_map
 from ..actor import ActorModel
 from ..alignment import _YCC_TO_RGB, apply_affine, border_lines, warp_lines, ycc_to_rgb
 from ..errors import ClampWarning, InputError
@@ -85,6 +85,7 @@ prototypes apart no better than noise: eq 12 does not use it."""
 _MIN_POINTS_FLOOR = 4  # a region's fewest points for eq 12, however few the prototypes
 _FACE_FEATHER = 0.012  # blur of the face mask's edge, as a fraction of the canvas's larger side
 _PASTE_RAMP = 0.02  # width of the pasted box's fade-in, as a fraction of its smaller side
+_REACHED_KEPT = 16  # grown meshes kept per model (synthesis._reach)
 _SUMS_MB = 2.0  # the cached sums of enhanced regions: 4 canvases of 432x300 float32
 _SIGMA_FLOOR = 1e-9  # a tile's blended σ below this is taken as this (no division by 0)
 
@@ -481,6 +482,22 @@ class _ModelArrays:
         self.paste_ramp = max(2, round(_PASTE_RAMP * min(canvas)))
         self.paste_alpha = _reach.paste_ramp(canvas, self.paste_ramp)
         self.clearance = _reach.clearances(model.reference, canvas)
+        self._reached: OrderedDict[tuple[int, ...], tuple[Mesh, np.ndarray]] = OrderedDict()
+
+    def reached(self, sides: tuple[int, int, int, int]) -> tuple[Mesh, np.ndarray]:
+        """The grown mesh and paste ramp for ``sides`` (a few are kept: a drive's chin
+        moves by a pixel at a time, and each costs a grid of the grown box)."""
+        with self._lock:
+            if sides in self._reached:
+                self._reached.move_to_end(sides)
+                return self._reached[sides]
+        made = _reach.reached_mesh(self.mesh, sides)
+        made = made, _reach.paste_ramp(made.shape, self.paste_ramp)
+        with self._lock:
+            self._reached[sides] = made
+            while len(self._reached) > _REACHED_KEPT:
+                self._reached.popitem(last=False)
+        return made
 
 
 class _MaskArrays:
@@ -1263,36 +1280,79 @@ class Synthesizer:
             rgb,
         )
         clock.tick("compose")
-        x0, y0, bw, bh = m.box
-        sides = (0, 0, 0, 0)
-        if self._settings.warp == "piecewise_affine":
-            sides = _reach.reach(target, arrays.clearance, m.canvas_shape, m.box, m.frame_size)
-        if any(sides):  # the target nears the canvas's edge: the warp reaches into the frame
-            left, top, right, bottom = sides
-            grown = _reach.reached_mesh(arrays.mesh, sides)
-            shift = np.array([left, top], dtype=np.float64)
-            x0, y0, bw, bh = x0 - left, y0 - top, bw + left + right, bh + top + bottom
+        place = self.placement(target)
+        if place.grown:  # the target nears the canvas's edge: the warp reaches into the frame
+            x0, y0, bw, bh = place.box
+            left, top = place.sides[:2]
             around = m.neutral_frame[y0 : y0 + bh, x0 : x0 + bw].astype(np.float32) / 255
             around[top : top + rgb.shape[0], left : left + rgb.shape[1]] = rgb
-            rgb, target = around, target + shift
-            src = piecewise_affine_map(grown, target, m.reference + shift)
-            alpha = _reach.paste_ramp(grown.shape, arrays.paste_ramp)
-        else:
-            src, alpha = self.warp_map(target), arrays.paste_alpha
+            rgb, target = around, target + np.array([left, top], dtype=np.float64)
         clock.tick("warp map")
         # The (H, W, 2) map as one argument: its x and y planes as two would be strided
         # views, which OpenCV copies first (1.07 ms against 0.56 on man-mouth, same pixels).
         warped = cv2.remap(
-            rgb, src, None, _CV2_INTERPOLATION[self.interpolation], borderMode=cv2.BORDER_REPLICATE
+            rgb,
+            place.map,
+            None,
+            _CV2_INTERPOLATION[self.interpolation],
+            borderMode=cv2.BORDER_REPLICATE,
         )
         clock.tick("remap")
         if self._settings.mouth_interior == "fill" and arrays.mouth is not None:
             arrays.mouth.paint(warped, target)
         clock.tick("mouth interior")
         frame = m.neutral_frame.copy()
-        _kernels._paste_kernel(warped, alpha, frame[y0 : y0 + bh, x0 : x0 + bw])
+        x0, y0, bw, bh = place.box
+        _kernels._paste_kernel(warped, place.alpha, frame[y0 : y0 + bh, x0 : x0 + bw])
         clock.tick("paste")
         return frame
+
+    def placement(self, target: np.ndarray) -> _reach.Placement:
+        """Where the face for ``target`` goes: the warp map, the frame box, its paste ramp.
+
+        The box is the model's, grown into the frame on the sides the target comes near
+        (:mod:`._reach`); the map is then over the grown box, from the reference
+        geometry shifted by the growth on the top and left.
+
+        Raises
+        ------
+        InputError
+            For a target point that is not a number.
+
+        Example
+        -------
+        >>> place = synth.placement(synth.canvas_points(points))  # doctest: +SKIP
+        >>> x0, y0, width, height = place.box  # doctest: +SKIP
+        """
+        m, arrays = self._model, self._arrays
+        sides = self._sides(target)
+        if not any(sides):
+            return _reach.Placement(self.warp_map(target), m.box, sides, arrays.paste_alpha)
+        grown, alpha = arrays.reached(sides)
+        shift = np.array(sides[:2], dtype=np.float64)
+        src = piecewise_affine_map(grown, target + shift, m.reference + shift)
+        return _reach.Placement(src, _reach.grown_box(m.box, sides), sides, alpha)
+
+    def paste_box(self, target: np.ndarray) -> tuple[int, int, int, int]:
+        """The frame box ``(x0, y0, width, height)`` the face for ``target`` is pasted into.
+
+        Outside it the rendered frame is the neutral frame.  The model's box, or more
+        where the target comes near its edge (:meth:`placement`, without the map).
+
+        Example
+        -------
+        >>> x0, y0, width, height = synth.paste_box(synth.canvas_points(points))  # doctest: +SKIP
+        """
+        return _reach.grown_box(self._model.box, self._sides(target))
+
+    def _sides(self, target: np.ndarray) -> tuple[int, int, int, int]:
+        m = self._model
+        bad = np.flatnonzero(~np.isfinite(target).all(axis=-1))
+        if bad.size:
+            raise InputError(f"target point {int(bad[0])} is not a number: {target[bad[0]]}")
+        if self._settings.warp != "piecewise_affine":
+            return (0, 0, 0, 0)
+        return _reach.reach(target, self._arrays.clearance, m.canvas_shape, m.box, m.frame_size)
 
     def synthesize(
         self, points: np.ndarray, mode: Mode = "auto", times: dict[str, float] | None = None
