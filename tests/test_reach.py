@@ -128,3 +128,15 @@ def test_a_side_that_reaches_leaves_the_far_side_of_the_face_as_it_was(small_mod
     nose = int(points[27:31, 0].min())
     np.testing.assert_array_equal(reached[:, :nose], plain[:, :nose])
     assert np.abs(reached.astype(int) - plain).max() > 20  # ... and the right side differs
+
+
+@pytest.mark.parametrize("sides", [(0, 0, 0, 5), (3, 0, 0, 0), (1, 2, 3, 4)])
+def test_the_canvas_fades_into_the_frame_only_at_the_sides_that_grow(sides):
+    from facedetail.synthesis._reach import side_ramp
+
+    ramp = side_ramp((20, 30), 4.0, sides)
+    assert ramp.shape == (20, 30) and ramp.dtype == np.float32
+    left, top, right, bottom = (s > 0 for s in sides)
+    assert (ramp[:, 0] == 0).all() == left and (ramp[0, 4:-4] == 1).all() == (not top)
+    assert (ramp[:, -1] == 0).all() == right and (ramp[-1, 4:-4] == 1).all() == (not bottom)
+    assert (ramp[4:-4, 4:-4] == 1).all()

@@ -147,6 +147,30 @@ class Placement:
         return any(self.sides)
 
 
+def side_ramp(shape: tuple[int, int], ramp: float, sides: tuple[int, int, int, int]) -> np.ndarray:
+    """1 inside a ``shape`` box, fading to 0 over ``ramp`` px at the sides that grow (float32).
+
+    How the canvas is laid over the neutral frame that surrounds it in a grown source:
+    the aligned neutral differs from the filmed one a few pixels in from the canvas's
+    border (up to 16 grey levels on woman-eyes), which the grown warp would otherwise
+    draw as a faint edge; the sides that do not grow keep the canvas as it is.
+
+    Example
+    -------
+    >>> side_ramp((3, 4), 2.0, (0, 0, 0, 5)).tolist()
+    [[1.0, 1.0, 1.0, 1.0], [0.5, 0.5, 0.5, 0.5], [0.0, 0.0, 0.0, 0.0]]
+    """
+    left, top, right, bottom = (s > 0 for s in sides)
+
+    def distance(n: int, low: bool, high: bool) -> np.ndarray:
+        at = np.arange(n, dtype=np.float32)
+        far = np.full(n, np.inf, np.float32)
+        return np.minimum(at if low else far, at[::-1] if high else far)
+
+    edge = np.minimum.outer(distance(shape[0], top, bottom), distance(shape[1], left, right))
+    return np.clip(edge / np.float32(ramp), 0.0, 1.0).astype(np.float32)
+
+
 def paste_ramp(shape: tuple[int, int], ramp: float) -> np.ndarray:
     """0 at the border of a ``shape`` box, 1 ``ramp`` px in (float32): a seamless paste.
 

@@ -482,17 +482,25 @@ class _ModelArrays:
         self.paste_ramp = max(2, round(_PASTE_RAMP * min(canvas)))
         self.paste_alpha = _reach.paste_ramp(canvas, self.paste_ramp)
         self.clearance = _reach.clearances(model.reference, canvas)
-        self._reached: OrderedDict[tuple[int, ...], tuple[Mesh, np.ndarray]] = OrderedDict()
+        self._reached: OrderedDict[tuple[int, ...], tuple[Mesh, np.ndarray, np.ndarray]] = (
+            OrderedDict()
+        )
 
-    def reached(self, sides: tuple[int, int, int, int]) -> tuple[Mesh, np.ndarray]:
-        """The grown mesh and paste ramp for ``sides`` (a few are kept: a drive's chin
-        moves by a pixel at a time, and each costs a grid of the grown box)."""
+    def reached(self, sides: tuple[int, int, int, int]) -> tuple[Mesh, np.ndarray, np.ndarray]:
+        """The grown mesh, its paste ramp and the canvas's ramp into the neutral frame
+        around it (:func:`._reach.side_ramp`) for ``sides``; a few are kept: a drive's chin
+        moves by a pixel at a time, and each costs a grid of the grown box."""
         with self._lock:
             if sides in self._reached:
                 self._reached.move_to_end(sides)
                 return self._reached[sides]
-        made = _reach.reached_mesh(self.mesh, sides)
-        made = made, _reach.paste_ramp(made.shape, self.paste_ramp)
+        grown = _reach.reached_mesh(self.mesh, sides)
+        canvas = self.paste_alpha.shape
+        made = (
+            grown,
+            _reach.paste_ramp(grown.shape, self.paste_ramp),
+            _reach.side_ramp(canvas, self.paste_ramp, sides),
+        )
         with self._lock:
             self._reached[sides] = made
             while len(self._reached) > _REACHED_KEPT:
@@ -1285,7 +1293,8 @@ class Synthesizer:
             x0, y0, bw, bh = place.box
             left, top = place.sides[:2]
             around = m.neutral_frame[y0 : y0 + bh, x0 : x0 + bw].astype(np.float32) / 255
-            around[top : top + rgb.shape[0], left : left + rgb.shape[1]] = rgb
+            inside = around[top : top + rgb.shape[0], left : left + rgb.shape[1]]
+            inside += arrays.reached(place.sides)[2][..., None] * (rgb - inside)
             rgb, target = around, target + np.array([left, top], dtype=np.float64)
         clock.tick("warp map")
         # The (H, W, 2) map as one argument: its x and y planes as two would be strided
@@ -1328,7 +1337,7 @@ class Synthesizer:
         sides = self._sides(target)
         if not any(sides):
             return _reach.Placement(self.warp_map(target), m.box, sides, arrays.paste_alpha)
-        grown, alpha = arrays.reached(sides)
+        grown, alpha, _ = arrays.reached(sides)
         shift = np.array(sides[:2], dtype=np.float64)
         src = piecewise_affine_map(grown, target + shift, m.reference + shift)
         return _reach.Placement(src, _reach.grown_box(m.box, sides), sides, alpha)
