@@ -162,13 +162,14 @@ class SynthesisSettings:
     max_gain : float
         Largest amplification ``matched`` applies to a tile's blended band (>= 1).
     mouth_interior : {"fill", "stretch"}
-        A target mouth opened wider than every prototype's (by more than 5 % of the
-        mouth's width) and more than 5 times the reference's lip gap has no interior
-        in the model to show.  ``fill`` (default) paints its opening as a cavity
-        shaded from the actor's lip colour, fading in up to 15 % and 10 times;
-        ``stretch`` leaves what the warp draws, the reference's gap stretched, which
-        shows as vertical streaks (an actor filmed with closed lips: her lip line).
-        Openings the prototypes cover are the same either way.
+        A target mouth opened wider than every prototype's, by more than 5 % of the
+        mouth's width and to more than 3 times the widest prototype's gap, has no
+        interior in the model to show.  ``fill`` (default) paints its opening as a
+        cavity shaded from the actor's lip colour (only ever darker than what the warp
+        drew), fading in up to 15 % and 6 times; ``stretch`` leaves what the warp
+        draws, the widest interior stretched, which shows as vertical streaks (an
+        actor filmed with closed lips: her lip line).  Openings the prototypes cover
+        are the same either way.
 
     Example
     -------
