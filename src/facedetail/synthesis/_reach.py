@@ -80,7 +80,9 @@ def reach(
     return left, top, right, bottom
 
 
-def grown_box(box: tuple[int, int, int, int], sides: tuple[int, int, int, int]):
+def grown_box(
+    box: tuple[int, int, int, int], sides: tuple[int, int, int, int]
+) -> tuple[int, int, int, int]:
     """``box`` ``(x0, y0, width, height)`` grown by ``sides`` (left, top, right, bottom).
 
     Example
