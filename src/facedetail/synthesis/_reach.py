@@ -17,6 +17,7 @@ that comes near it is not switched abruptly to another warp.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,14 +70,17 @@ def reach(
     >>> reach(np.array([[10.0, 10.0], [20.0, 48.0]]), c, (50, 30), (100, 100, 30, 50), (400, 400))
     (0, 0, 0, 4)
     """
+    # Plain floats (every frame asks): 5 against 28 us with numpy's small-array calls.
     h, w = shape
     x0, y0, bw, bh = box
     fh, fw = frame_size
-    lo, hi = target.min(axis=0), target.max(axis=0)
-    gaps = np.array([lo[0], lo[1], w - 1 - hi[0], h - 1 - hi[1]])
-    short = np.ceil(np.maximum(clearance - gaps, 0.0)).astype(int)
+    (lx, ly), (hx, hy) = target.min(axis=0).tolist(), target.max(axis=0).tolist()
+    gaps = (lx, ly, w - 1 - hx, h - 1 - hy)
     room = (x0, y0, fw - (x0 + bw), fh - (y0 + bh))
-    left, top, right, bottom = (int(min(s, r)) for s, r in zip(short, room, strict=True))
+    left, top, right, bottom = (
+        int(min(max(math.ceil(c - g), 0), r))
+        for c, g, r in zip(clearance.tolist(), gaps, room, strict=True)
+    )
     return left, top, right, bottom
 
 
@@ -108,7 +112,7 @@ def reached_mesh(base: Mesh, sides: tuple[int, int, int, int]) -> Mesh:
     >>> from facedetail._piecewise_affine import mesh
     >>> base = mesh(np.array([[10.0, 10.0], [20.0, 12.0], [15.0, 20.0]]), (32, 32))
     >>> grown = reached_mesh(base, (0, 0, 0, 8))
-    >>> grown.shape, grown.ring[:, 1].max(), sorted(set(grown.ring[:, 0].tolist()))
+    >>> grown.shape, float(grown.ring[:, 1].max()), sorted(set(grown.ring[:, 0].tolist()))
     ((40, 32), 39.0, [0.0, 7.75, 15.5, 23.25, 31.0])
     """
     left, top, right, bottom = sides
@@ -178,7 +182,7 @@ def paste_ramp(shape: tuple[int, int], ramp: float) -> np.ndarray:
 
     Example
     -------
-    >>> paste_ramp((4, 6), 2.0)[0].tolist(), paste_ramp((4, 6), 2.0)[1, 1]
+    >>> paste_ramp((4, 6), 2.0)[0].tolist(), float(paste_ramp((4, 6), 2.0)[1, 1])
     ([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.5)
     """
     ey = np.minimum(np.arange(shape[0]), np.arange(shape[0])[::-1])

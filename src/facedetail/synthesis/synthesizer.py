@@ -1357,9 +1357,9 @@ class Synthesizer:
 
     def _sides(self, target: np.ndarray) -> tuple[int, int, int, int]:
         m = self._model
-        bad = np.flatnonzero(~np.isfinite(target).all(axis=-1))
-        if bad.size:
-            raise InputError(f"target point {int(bad[0])} is not a number: {target[bad[0]]}")
+        if not np.isfinite(target).all():
+            bad = int(np.flatnonzero(~np.isfinite(target).all(axis=-1))[0])
+            raise InputError(f"target point {bad} is not a number: {target[bad]}")
         if self._settings.warp != "piecewise_affine":
             return (0, 0, 0, 0)
         return _reach.reach(target, self._arrays.clearance, m.canvas_shape, m.box, m.frame_size)
