@@ -185,7 +185,4 @@ def paste_ramp(shape: tuple[int, int], ramp: float) -> np.ndarray:
     >>> paste_ramp((4, 6), 2.0)[0].tolist(), float(paste_ramp((4, 6), 2.0)[1, 1])
     ([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.5)
     """
-    ey = np.minimum(np.arange(shape[0]), np.arange(shape[0])[::-1])
-    ex = np.minimum(np.arange(shape[1]), np.arange(shape[1])[::-1])
-    edge = np.minimum.outer(ey, ex).astype(np.float32)
-    return np.clip(edge / np.float32(ramp), 0.0, 1.0)
+    return side_ramp(shape, ramp, (1, 1, 1, 1))  # every side fades
