@@ -326,13 +326,19 @@ class PointScheme:
             return []
         return [points[list(layout.groups[g])] for g in layout.inner]
 
+    @property
+    def lip_gap(self) -> tuple[int, int] | None:
+        """The upper and lower inner-lip midpoints, whose distance is the mouth opening
+        (dlib's 62 and 66); None for a scheme without lips."""
+        layout = self._layout
+        return None if layout is None else layout.lip_gap
+
     def mouth_opening(self, points: np.ndarray) -> np.ndarray:
         """Distance between the inner lips' midpoints, px (..., ); NaN without a lip layout."""
         points = np.asarray(points, dtype=np.float64)
-        layout = self._layout
-        if layout is None or layout.lip_gap is None:
+        if self.lip_gap is None:
             return np.full(points.shape[:-2], np.nan)
-        top, bottom = layout.lip_gap
+        top, bottom = self.lip_gap
         return np.linalg.norm(points[..., bottom, :] - points[..., top, :], axis=-1)
 
 

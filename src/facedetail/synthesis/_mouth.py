@@ -117,11 +117,11 @@ class MouthFill:
         -------
         >>> fill = MouthFill.of(model, neutral_rgb)  # doctest: +SKIP
         """
-        groups = model.scheme.groups
-        if "inner_lips" not in groups or "outer_lips" not in groups:
+        scheme = model.scheme
+        groups = scheme.groups
+        if "inner_lips" not in groups or "outer_lips" not in groups or scheme.lip_gap is None:
             return None
         inner = np.asarray(groups["inner_lips"])
-        top, bottom = groups["inner_lips"][2], groups["inner_lips"][6]
         ref = model.reference
         lips = np.zeros(model.canvas_shape, np.uint8)
         cv2.fillPoly(lips, [np.round(ref[list(groups["outer_lips"])]).astype(np.int32)], 1)
@@ -129,9 +129,9 @@ class MouthFill:
         if not lips.any():  # a degenerate reference: no lip pixels to take a colour from
             return None
         colour = np.median(neutral_rgb[lips.astype(bool)], axis=0).astype(np.float32)
-        gaps = np.linalg.norm(model.canvas_points[:, bottom] - model.canvas_points[:, top], axis=-1)
+        widest = float(scheme.mouth_opening(model.canvas_points).max())
         width = float(np.linalg.norm(ref[inner[4]] - ref[inner[0]]))
-        return cls(inner, (top, bottom), colour, max(float(gaps.max()), 0.5), max(width, 1.0))
+        return cls(inner, scheme.lip_gap, colour, max(widest, 0.5), max(width, 1.0))
 
     def amount(self, target: np.ndarray) -> float:
         """How much of the cavity the target's opening shows, 0 (none) to 1.
